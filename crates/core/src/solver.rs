@@ -1,0 +1,376 @@
+//! Solvers: the quasi-static equilibrium and the implicit dynamic step, both
+//! by relaxing the CNN.
+//!
+//! * [`Method::Jacobi`] is the plain network: synchronous damped
+//!   block-Jacobi sweeps of the cell equation (see [`crate::cnn`]), with the
+//!   output saturation applied every sweep.
+//! * [`Method::Cg`] (default) accelerates the same relaxation with conjugate
+//!   gradients, using the cell update `D^-1 r` as the preconditioner. It has
+//!   the same fixed point and converges in about the square root of the
+//!   sweeps; outputs are saturated at the end and the count is reported.
+//!
+//! # The dynamic step
+//!
+//! `M u'' + C u' + K u = F` (lumped mass `M`, Kelvin-Voigt viscous template
+//! `C`, elastic template `K`) is integrated with BDF2, which is L-stable
+//! (unconditionally stable, damps the unresolved stiff modes) and second
+//! order. With `ubar = (4 u_n - u_(n-1)) / 3` and `vbar = (4 v_n - v_(n-1)) / 3`:
+//!
+//! ```text
+//! (K + 3/(2 dt) C + 9/(4 dt^2) M) u_(n+1) = F + 3/(2 dt) C ubar + M (9/(4 dt^2) ubar + 3/(2 dt) vbar)
+//! v_(n+1) = 3/(2 dt) (u_(n+1) - ubar)
+//! ```
+//!
+//! The matrix on the left is the feedback template of the step's network;
+//! the history terms on the right are its control template `B` applied to
+//! the inputs `(u_n, u_(n-1), v_n, v_(n-1))`, plus the external force: the
+//! bias. The first step starts from rest history (`u_(-1) = u_0`,
+//! `v_(-1) = v_0`). Each step relaxes warm-started from the last solution.
+
+use crate::cnn::Cnn;
+use crate::kernel::{self, Operator};
+use crate::real::Real;
+
+/// The relaxation scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Conjugate gradients preconditioned by the cell update (default).
+    #[default]
+    Cg,
+    /// Plain synchronous damped block-Jacobi sweeps of the cell equation.
+    Jacobi,
+}
+
+/// Options of a solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveOptions {
+    /// Relative residual to reach: `||b - K u|| / ||b - K u_D||` over the
+    /// free components, `u_D` the prescribed values alone.
+    pub tolerance: f64,
+    /// Iterations (sweeps) at most.
+    pub max_iterations: usize,
+    /// The scheme.
+    pub method: Method,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-8,
+            max_iterations: 100_000,
+            method: Method::Cg,
+        }
+    }
+}
+
+/// What a solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SolveReport {
+    /// Iterations (sweeps) done.
+    pub iterations: usize,
+    /// Final relative residual.
+    pub relative_residual: f64,
+    /// Whether the tolerance was reached.
+    pub converged: bool,
+    /// Components clamped by the output saturation.
+    pub saturated: usize,
+}
+
+impl<T: Real> Cnn<T> {
+    /// Solves the quasi-static equilibrium `K u = f` with the current
+    /// constraints and forces, warm-started from the current displacement.
+    pub fn solve_static(&mut self, opts: &SolveOptions) -> SolveReport {
+        self.set_coefficients(0.0, 0.0);
+        self.bias.copy_from(&self.force);
+        self.apply_targets();
+        self.relax(opts)
+    }
+
+    /// Advances the dynamic system by `dt` (s) with BDF2; forces and
+    /// prescribed values are those at the end of the step.
+    pub fn step(&mut self, dt: f64, opts: &SolveOptions) -> SolveReport {
+        let cv = 1.5 / dt;
+        let cm = 2.25 / (dt * dt);
+        self.set_coefficients(cv, cm);
+        let (tcv, tcm) = (T::of(cv), T::of(cm));
+        let third = T::of(1.0 / 3.0);
+        let four = T::of(4.0);
+        // ubar into state.ubar, vbar into work.p; then B * inputs + F into bias.
+        {
+            let st = &mut self.state;
+            for &p in &self.lattice.cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    st.ubar.c[a][p] = (four * st.u.c[a][p] - st.u_prev.c[a][p]) * third;
+                    self.work.p.c[a][p] = (four * st.v.c[a][p] - st.v_prev.c[a][p]) * third;
+                }
+            }
+        }
+        let vop = Operator {
+            table: &self.viscous,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        for &p in &self.lattice.cells {
+            let p = p as usize;
+            let cu = kernel::apply_at(&vop, &self.state.ubar, p);
+            let m = self.mass[self.tpl[p] as usize];
+            for a in 0..3 {
+                self.bias.c[a][p] = self.force.c[a][p]
+                    + tcv * cu[a]
+                    + m * (tcm * self.state.ubar.c[a][p] + tcv * self.work.p.c[a][p]);
+            }
+        }
+        // Shift the history: u_prev <- u_n, v_prev <- v_n.
+        self.state.u_prev.copy_from(&self.state.u);
+        self.state.v_prev.copy_from(&self.state.v);
+        self.apply_targets();
+        let report = self.relax(opts);
+        let st = &mut self.state;
+        for &p in &self.lattice.cells {
+            let p = p as usize;
+            for a in 0..3 {
+                st.v.c[a][p] = tcv * (st.u.c[a][p] - st.ubar.c[a][p]);
+            }
+        }
+        self.time_s += dt;
+        self.steps += 1;
+        report
+    }
+
+    /// Relaxes the network on the current bias and constraints.
+    fn relax(&mut self, opts: &SolveOptions) -> SolveReport {
+        match opts.method {
+            Method::Cg => self.relax_cg(opts),
+            Method::Jacobi => self.relax_jacobi(opts),
+        }
+    }
+
+    /// `||b - K u_D||` over the free components: the reference of the
+    /// relative residual.
+    fn reference_norm(&mut self) -> f64 {
+        let cells = &self.lattice.cells;
+        let z = &mut self.work.z;
+        for &p in cells {
+            let p = p as usize;
+            let m = self.fixed[p];
+            for a in 0..3 {
+                z.c[a][p] = if m & (1 << a) != 0 {
+                    self.state.u.c[a][p]
+                } else {
+                    T::zero()
+                };
+            }
+        }
+        let op = Operator {
+            table: &self.effective,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        kernel::residual(&op, &self.fixed, &self.bias, &self.work.z, &mut self.work.q).sqrt()
+    }
+
+    fn relax_cg(&mut self, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm();
+        let Self {
+            work,
+            state,
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
+            tpl,
+            effective,
+            lattice,
+            ..
+        } = self;
+        let op = Operator {
+            table: effective,
+            tpl,
+            offsets: &lattice.offsets,
+            cells: &lattice.cells,
+        };
+        let cells = &lattice.cells;
+        let u = &mut state.u;
+        let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
+        if reference == 0.0 || !reference.is_finite() {
+            // Nothing drives the free components: the answer is zero there.
+            for &p in cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    if fixed[p] & (1 << a) == 0 {
+                        u.c[a][p] = T::zero();
+                    }
+                }
+            }
+            return SolveReport {
+                iterations: 0,
+                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
+                converged: reference.is_finite(),
+                saturated: 0,
+            };
+        }
+        let mut rel = rr.sqrt() / reference;
+        let mut it = 0;
+        if rel > opts.tolerance {
+            kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z);
+            work.p.copy_from(&work.z);
+            let mut rz = kernel::dot(cells, &work.r, &work.z);
+            while it < opts.max_iterations {
+                it += 1;
+                kernel::apply_masked(&op, fixed, &work.p, &mut work.q);
+                let pq = kernel::dot(cells, &work.p, &work.q);
+                if pq <= 0.0 || !pq.is_finite() {
+                    break;
+                }
+                let alpha = rz / pq;
+                kernel::axpy(cells, T::of(alpha), &work.p, u);
+                kernel::axpy(cells, T::of(-alpha), &work.q, &mut work.r);
+                let rr = kernel::dot(cells, &work.r, &work.r);
+                rel = rr.sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() {
+                    break;
+                }
+                kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z);
+                let rz_new = kernel::dot(cells, &work.r, &work.z);
+                let beta = rz_new / rz;
+                rz = rz_new;
+                kernel::xpby(cells, &work.z, T::of(beta), &mut work.p);
+            }
+            // The recursive residual drifts from the true one in low
+            // precision: report the true residual.
+            let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
+            rel = rr.sqrt() / reference;
+        }
+        let saturated = self.saturate();
+        SolveReport {
+            iterations: it,
+            relative_residual: rel,
+            converged: rel <= opts.tolerance,
+            saturated,
+        }
+    }
+
+    /// Largest eigenvalue of `D^-1 K` by power iteration (for the Jacobi
+    /// damping), cached until the coefficients change.
+    fn jacobi_omega(&mut self) -> f64 {
+        if let Some(w) = self.omega {
+            return w;
+        }
+        let op = Operator {
+            table: &self.effective,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        let cells = &self.lattice.cells;
+        let work = &mut self.work;
+        // Deterministic pseudo-random start.
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for &p in cells {
+            for a in 0..3 {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                work.p.c[a][p as usize] = T::of((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            }
+        }
+        let mut lambda = 1.0;
+        for _ in 0..30 {
+            kernel::apply_masked(&op, &self.fixed, &work.p, &mut work.q);
+            kernel::precondition(
+                cells,
+                &self.tpl,
+                &self.block_inv,
+                &self.diag_inv,
+                &self.fixed,
+                &work.q,
+                &mut work.z,
+            );
+            let num = kernel::dot(cells, &work.p, &work.q);
+            let den = kernel::dot(cells, &work.z, &work.q);
+            let norm = kernel::dot(cells, &work.z, &work.z).sqrt();
+            if den > 0.0 && num > 0.0 {
+                // Rayleigh quotient of D^-1 K in the D-inner product.
+                lambda = kernel::dot(cells, &work.z, &work.q) / num.max(f64::MIN_POSITIVE);
+            }
+            if norm == 0.0 || !norm.is_finite() {
+                break;
+            }
+            let inv = T::of(1.0 / norm);
+            for &p in cells {
+                for a in 0..3 {
+                    work.p.c[a][p as usize] = work.z.c[a][p as usize] * inv;
+                }
+            }
+        }
+        // Damping that keeps every mode contracting: omega < 2 / lambda_max.
+        let w = 1.8 / (1.1 * lambda.max(1e-12));
+        self.omega = Some(w);
+        w
+    }
+
+    fn relax_jacobi(&mut self, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm();
+        let omega = T::of(self.jacobi_omega());
+        let op = Operator {
+            table: &self.effective,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        let cells = &self.lattice.cells;
+        let scale = self.scale;
+        let mut rel;
+        let mut it = 0;
+        let mut saturated = 0;
+        loop {
+            let rr = kernel::residual(
+                &op,
+                &self.fixed,
+                &self.bias,
+                &self.state.u,
+                &mut self.work.r,
+            );
+            rel = if reference > 0.0 {
+                rr.sqrt() / reference
+            } else {
+                0.0
+            };
+            if rel <= opts.tolerance || it >= opts.max_iterations || !rel.is_finite() {
+                break;
+            }
+            it += 1;
+            kernel::precondition(
+                cells,
+                &self.tpl,
+                &self.block_inv,
+                &self.diag_inv,
+                &self.fixed,
+                &self.work.r,
+                &mut self.work.z,
+            );
+            saturated = 0;
+            for &p in cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    // y = sat(x): the output nonlinearity of eq. 2.
+                    let x = self.state.u.c[a][p] + omega * self.work.z.c[a][p];
+                    let y = x.max(-scale).min(scale);
+                    if y != x {
+                        saturated += 1;
+                    }
+                    self.state.u.c[a][p] = y;
+                }
+            }
+        }
+        SolveReport {
+            iterations: it,
+            relative_residual: rel,
+            converged: rel <= opts.tolerance,
+            saturated,
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Mesh side of hapticell (work in progress).

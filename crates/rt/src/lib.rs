@@ -1,0 +1,1 @@
+//! Real-time runtime of hapticell (work in progress).
