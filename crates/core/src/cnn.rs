@@ -400,6 +400,13 @@ impl<T: Real> Cnn<T> {
         self.fixed[n.index()] = 0;
     }
 
+    /// Frees components `comps` of `n`; its other components keep their
+    /// constraint and prescribed value (e.g. a contact releasing the
+    /// components it held without touching a scenario's roller support).
+    pub fn release_components(&mut self, n: NodeId, comps: Components) {
+        self.fixed[n.index()] &= !comps.0;
+    }
+
     /// Frees every cell.
     pub fn clear_constraints(&mut self) {
         self.fixed.iter_mut().for_each(|m| *m = 0);
