@@ -1,1 +1,37 @@
-//! Real-time runtime of hapticell (work in progress).
+//! # hapticell-rt
+//!
+//! The real-time runtime of hapticell: a haptic thread ticking at a fixed
+//! rate (default 1 kHz) on absolute deadlines, devices behind one trait
+//! (scripted, UDP bridge, virtual), the watchdog and safety stage, session
+//! recording and bit-exact replay, and run statistics. No GUI: viewers are
+//! clients reading the lock-free snapshots.
+//!
+//! ```no_run
+//! use hapticell_rt::device::{DeviceSpec, ScriptedDevice, Trajectory};
+//! use hapticell_rt::runtime::{self, RunConfig};
+//! use hapticell_rt::sim::SpringWall;
+//!
+//! let path = Trajectory::parse("0,0,0,0.01\n1,0,0,-0.01\n").unwrap();
+//! let device = ScriptedDevice::new(path, DeviceSpec::falcon(), "press");
+//! let cfg = RunConfig { duration_s: Some(1.0), ..RunConfig::default() };
+//! let run = runtime::start(Box::new(SpringWall::new(0.0, 500.0)), Box::new(device), cfg).unwrap();
+//! let (report, _sim) = run.join().unwrap();
+//! println!("{} ticks at {:.1} Hz", report.ticks, report.achieved_hz);
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod clock;
+pub mod device;
+pub mod protocol;
+pub mod record;
+pub mod ring;
+pub mod runtime;
+pub mod safety;
+pub mod sim;
+pub mod stats;
+pub mod triple;
+
+pub use runtime::{Control, RtError, RunConfig, RunReport, Running, start};
+pub use safety::SafetyConfig;
+pub use sim::{SimOutput, Simulation};

@@ -1,0 +1,350 @@
+//! The deterministic heart of a tick: the simulation step followed by the
+//! runtime's safety stage (the watchdog's force gain). Everything that
+//! decides the force is in [`TickInput`], which is what a recording stores,
+//! so replaying the inputs through a fresh [`TickLogic`] reproduces the
+//! force history bit for bit.
+//!
+//! # The watchdog
+//!
+//! | condition | detected by | force | recovery |
+//! |---|---|---|---|
+//! | the device is silent for longer than `silent_timeout_s` | the loop (age of the last fresh sample) | ramps to zero in `ramp_out_s` | ramps back in when data comes again |
+//! | `overrun_limit` consecutive ticks whose own CPU time exceeded the period | the loop | ramps to zero in `ramp_out_s`, latched | [`crate::runtime::Control::reset`] |
+//! | the simulation returns a non-finite force or reports a fault | this stage | zero at once (that tick) | the simulation is reset at once and the force ramps back in |
+//!
+//! The force always starts at zero and ramps in over `ramp_in_s`, and is
+//! capped at the device's maximum force.
+
+use serde::Serialize;
+
+use crate::device::DeviceInput;
+use crate::sim::{SimOutput, Simulation};
+
+/// Input flag: the device delivered fresh data recently.
+pub const FLAG_DEVICE_OK: u32 = 1;
+/// Input flag: the loop saw too many consecutive compute overruns.
+pub const FLAG_TIMING_FAULT: u32 = 2;
+/// Input flag: a reset was requested.
+pub const FLAG_RESET: u32 = 4;
+
+/// Everything that decides a tick's force: what a recording stores.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickInput {
+    /// Tick index.
+    pub tick: u64,
+    /// The device reading.
+    pub device: DeviceInput,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+}
+
+/// Settings of the safety stage.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SafetyConfig {
+    /// Time for the force gain to go from 0 to 1 (s).
+    pub ramp_in_s: f64,
+    /// Time for it to go from 1 to 0 (s).
+    pub ramp_out_s: f64,
+    /// Force cap (N), normally the device's maximum.
+    pub max_force_n: f64,
+    /// Device silence after which the force ramps out (s).
+    pub silent_timeout_s: f64,
+    /// Consecutive compute overruns that trip the watchdog.
+    pub overrun_limit: u32,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            ramp_in_s: 0.2,
+            ramp_out_s: 0.02,
+            max_force_n: 8.9,
+            silent_timeout_s: 0.05,
+            overrun_limit: 5,
+        }
+    }
+}
+
+/// Kinds of watchdog events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The device went silent (force ramping out).
+    DeviceSilent,
+    /// The device delivers data again (force ramping in).
+    DeviceBack,
+    /// Too many consecutive compute overruns (force ramping out, latched).
+    Overrun,
+    /// A non-finite force or simulation fault (force zeroed, model reset).
+    NonFinite,
+    /// A reset was requested and done.
+    Reset,
+}
+
+impl EventKind {
+    /// All kinds, in bit order.
+    pub const ALL: [EventKind; 5] = [
+        EventKind::DeviceSilent,
+        EventKind::DeviceBack,
+        EventKind::Overrun,
+        EventKind::NonFinite,
+        EventKind::Reset,
+    ];
+    /// Its bit in [`TickOutcome::events`].
+    pub fn bit(self) -> u32 {
+        1 << (self as u32)
+    }
+    /// Its name in reports (`snake_case`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::DeviceSilent => "device_silent",
+            EventKind::DeviceBack => "device_back",
+            EventKind::Overrun => "overrun",
+            EventKind::NonFinite => "non_finite",
+            EventKind::Reset => "reset",
+        }
+    }
+    /// A sentence for reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            EventKind::DeviceSilent => "device silent: force ramped to zero",
+            EventKind::DeviceBack => "device delivering again: force ramping in",
+            EventKind::Overrun => "consecutive compute overruns: force ramped to zero until reset",
+            EventKind::NonFinite => "non-finite physics: force zeroed, model reset",
+            EventKind::Reset => "reset: model at rest, force ramping in",
+        }
+    }
+}
+
+/// What a tick produced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickOutcome {
+    /// The force sent to the device (N).
+    pub force_n: [f64; 3],
+    /// The simulation's force before the safety gain (N; zero if
+    /// non-finite).
+    pub raw_force_n: [f64; 3],
+    /// The tool position (m).
+    pub tool_m: [f64; 3],
+    /// Contact.
+    pub contact: bool,
+    /// The safety gain (0..=1).
+    pub gain: f64,
+    /// `protocol::STATUS_*` bits.
+    pub status: u32,
+    /// [`EventKind::bit`]s of the events of this tick.
+    pub events: u32,
+}
+
+/// The simulation plus the safety stage.
+pub struct TickLogic {
+    sim: Box<dyn Simulation>,
+    cfg: SafetyConfig,
+    dt_s: f64,
+    gain: f64,
+    tripped: bool,
+    silent: bool,
+}
+
+impl TickLogic {
+    /// Wraps `sim` stepping by `dt_s`.
+    pub fn new(sim: Box<dyn Simulation>, cfg: SafetyConfig, dt_s: f64) -> Self {
+        Self {
+            sim,
+            cfg,
+            dt_s,
+            gain: 0.0,
+            tripped: false,
+            silent: false,
+        }
+    }
+
+    /// The simulation.
+    pub fn sim(&self) -> &dyn Simulation {
+        &*self.sim
+    }
+
+    /// Gives the simulation back.
+    pub fn into_sim(self) -> Box<dyn Simulation> {
+        self.sim
+    }
+
+    /// Whether the watchdog is latched off (overruns) until a reset.
+    pub fn tripped(&self) -> bool {
+        self.tripped
+    }
+
+    /// The current force gain.
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// Runs one tick. Allocation-free as long as the simulation's is.
+    pub fn step(&mut self, input: &TickInput) -> TickOutcome {
+        let mut events = 0;
+        if input.flags & FLAG_RESET != 0 {
+            self.sim.reset();
+            self.tripped = false;
+            self.gain = 0.0;
+            events |= EventKind::Reset.bit();
+        }
+        if input.flags & FLAG_TIMING_FAULT != 0 && !self.tripped {
+            self.tripped = true;
+            events |= EventKind::Overrun.bit();
+        }
+        let silent = input.flags & FLAG_DEVICE_OK == 0;
+        if silent != self.silent {
+            self.silent = silent;
+            events |= if silent {
+                EventKind::DeviceSilent.bit()
+            } else {
+                EventKind::DeviceBack.bit()
+            };
+        }
+        let out: SimOutput = self.sim.tick(&input.device, self.dt_s);
+        let finite = !out.fault
+            && out.force_n.iter().all(|f| f.is_finite())
+            && out.tool_m.iter().all(|f| f.is_finite());
+        if !finite {
+            self.sim.reset();
+            self.gain = 0.0;
+            return TickOutcome {
+                force_n: [0.0; 3],
+                raw_force_n: [0.0; 3],
+                tool_m: input.device.position_m,
+                contact: false,
+                gain: 0.0,
+                status: self.status(false),
+                events: events | EventKind::NonFinite.bit(),
+            };
+        }
+        if silent || self.tripped {
+            self.gain = (self.gain - self.dt_s / self.cfg.ramp_out_s).max(0.0);
+        } else {
+            self.gain = (self.gain + self.dt_s / self.cfg.ramp_in_s).min(1.0);
+        }
+        let mut f = out.force_n.map(|c| c * self.gain);
+        let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        if norm > self.cfg.max_force_n {
+            let s = self.cfg.max_force_n / norm;
+            f = f.map(|c| c * s);
+        }
+        TickOutcome {
+            force_n: f,
+            raw_force_n: out.force_n,
+            tool_m: out.tool_m,
+            contact: out.contact,
+            gain: self.gain,
+            status: self.status(out.contact),
+            events,
+        }
+    }
+
+    fn status(&self, contact: bool) -> u32 {
+        use crate::protocol::*;
+        let mut s = 0;
+        if self.gain > 0.0 {
+            s |= STATUS_ACTIVE;
+        }
+        if self.tripped {
+            s |= STATUS_TRIPPED;
+        }
+        if self.silent {
+            s |= STATUS_SILENT;
+        }
+        if contact {
+            s |= STATUS_CONTACT;
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::SpringWall;
+
+    fn input(tick: u64, z: f64, flags: u32) -> TickInput {
+        TickInput {
+            tick,
+            device: DeviceInput {
+                position_m: [0.0, 0.0, z],
+                ..DeviceInput::default()
+            },
+            flags,
+        }
+    }
+
+    fn logic(sim: SpringWall) -> TickLogic {
+        TickLogic::new(Box::new(sim), SafetyConfig::default(), 0.001)
+    }
+
+    #[test]
+    fn ramps_in_caps_and_ramps_out_when_silent() {
+        let mut l = logic(SpringWall::new(0.0, 1000.0));
+        // 1 cm deep: 10 N raw, capped at 8.9 N once ramped in.
+        let o = l.step(&input(0, -0.01, FLAG_DEVICE_OK));
+        assert!(
+            (o.force_n[2] - 10.0 * 0.005).abs() < 1e-12,
+            "{:?}",
+            o.force_n
+        );
+        let mut last = o.force_n[2];
+        for t in 1..200 {
+            let o = l.step(&input(t, -0.01, FLAG_DEVICE_OK));
+            assert!(o.force_n[2] >= last && o.force_n[2] <= 8.9 + 1e-12);
+            last = o.force_n[2];
+        }
+        assert_eq!(l.gain(), 1.0);
+        assert!((last - 8.9).abs() < 1e-12);
+        // Silent: gone within ramp_out (20 ms = 20 ticks), an event on the edge.
+        let o = l.step(&input(200, -0.01, 0));
+        assert_eq!(o.events, EventKind::DeviceSilent.bit());
+        for t in 201..220 {
+            l.step(&input(t, -0.01, 0));
+        }
+        assert_eq!(l.step(&input(220, -0.01, 0)).force_n, [0.0; 3]);
+        let o = l.step(&input(221, -0.01, FLAG_DEVICE_OK));
+        assert_eq!(o.events, EventKind::DeviceBack.bit());
+        assert!(o.force_n[2] > 0.0);
+    }
+
+    #[test]
+    fn non_finite_is_zero_in_the_same_tick_then_recovers() {
+        let mut w = SpringWall::new(0.0, 100.0);
+        w.nan_at_tick = Some(300);
+        let mut l = logic(w);
+        for t in 0..300 {
+            l.step(&input(t, -0.01, FLAG_DEVICE_OK));
+        }
+        let o = l.step(&input(300, -0.01, FLAG_DEVICE_OK));
+        assert_eq!(o.force_n, [0.0; 3]);
+        assert_eq!(o.events, EventKind::NonFinite.bit());
+        let o = l.step(&input(301, -0.01, FLAG_DEVICE_OK));
+        assert!(
+            o.force_n[2] > 0.0 && o.force_n[2] < 0.01,
+            "ramping in again"
+        );
+    }
+
+    #[test]
+    fn overrun_latches_until_reset() {
+        let mut l = logic(SpringWall::new(0.0, 100.0));
+        for t in 0..300 {
+            l.step(&input(t, -0.01, FLAG_DEVICE_OK));
+        }
+        let o = l.step(&input(300, -0.01, FLAG_DEVICE_OK | FLAG_TIMING_FAULT));
+        assert_eq!(o.events, EventKind::Overrun.bit());
+        assert!(l.tripped());
+        let mut o = o;
+        for t in 301..400 {
+            o = l.step(&input(t, -0.01, FLAG_DEVICE_OK));
+        }
+        assert_eq!(o.force_n, [0.0; 3], "stays off");
+        assert_ne!(o.status & crate::protocol::STATUS_TRIPPED, 0);
+        let o = l.step(&input(400, -0.01, FLAG_DEVICE_OK | FLAG_RESET));
+        assert_eq!(o.events, EventKind::Reset.bit());
+        assert!(!l.tripped());
+        assert!(o.force_n[2] > 0.0);
+    }
+}

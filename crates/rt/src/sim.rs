@@ -1,0 +1,120 @@
+//! What the haptic tick steps: anything implementing [`Simulation`]. The
+//! runtime knows nothing of the CNN itself; the adapter for
+//! `hapticell_core`'s haptic scene lives in [`crate::scene`], and
+//! [`SpringWall`] is a tiny stand-in for tests and timing the runtime alone.
+
+use crate::device::DeviceInput;
+
+/// What one step of the simulation produced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SimOutput {
+    /// Force on the tool (N), after the simulation's own force pipeline.
+    pub force_n: [f64; 3],
+    /// Whether the tool touches the tissue.
+    pub contact: bool,
+    /// The tool position the force refers to (m); usually the device's.
+    pub tool_m: [f64; 3],
+    /// Set when the simulation detected a fault of its own (e.g. a
+    /// non-finite state); the runtime then zeroes the force and resets it.
+    pub fault: bool,
+}
+
+/// A simulation the haptic thread can step. `tick` runs inside the haptic
+/// tick: it must not block, allocate, lock or log, and must be
+/// deterministic (the same inputs give bit-identical outputs), so a
+/// recorded run replays exactly.
+pub trait Simulation: Send {
+    /// Advances by `dt_s` with the tool at `input` and returns the force.
+    fn tick(&mut self, input: &DeviceInput, dt_s: f64) -> SimOutput;
+    /// Returns to the rest state (called by the watchdog and on request).
+    fn reset(&mut self);
+    /// Grid nodes (cells) simulated, for reports.
+    fn nodes(&self) -> usize;
+    /// A short name for reports.
+    fn name(&self) -> String {
+        "simulation".into()
+    }
+    /// Length of a displacement snapshot (`3 * nodes` f32, or 0 if the
+    /// simulation has none to share).
+    fn field_len(&self) -> usize {
+        0
+    }
+    /// Copies the displacements (m, xyz interleaved) into `out`, of length
+    /// [`Simulation::field_len`]. Must not allocate.
+    fn write_field(&self, out: &mut [f32]) {
+        let _ = out;
+    }
+}
+
+/// A flat elastic wall `z < wall_z_m` with stiffness and damping: force
+/// `k (wall - z) - b v_z` upward while the tool is below the wall. A stand-in
+/// for the tissue when testing the runtime. It can be told to produce a NaN
+/// at one tick, to test the watchdog.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpringWall {
+    /// Height of the wall (m).
+    pub wall_z_m: f64,
+    /// Stiffness (N/m).
+    pub stiffness_n_per_m: f64,
+    /// Damping (N s/m).
+    pub damping_n_s_per_m: f64,
+    /// Busy work per tick (iterations of a small loop), to emulate a
+    /// heavier model when timing the runtime.
+    pub work_per_tick: u32,
+    /// Tick (counted since the last reset) at which `tick` returns NaN.
+    pub nan_at_tick: Option<u64>,
+    ticks: u64,
+    acc: f64,
+}
+
+impl SpringWall {
+    /// A wall at height `wall_z_m` (m) of stiffness `k` (N/m).
+    pub fn new(wall_z_m: f64, k: f64) -> Self {
+        Self {
+            wall_z_m,
+            stiffness_n_per_m: k,
+            damping_n_s_per_m: 0.0,
+            work_per_tick: 0,
+            nan_at_tick: None,
+            ticks: 0,
+            acc: 0.0,
+        }
+    }
+}
+
+impl Simulation for SpringWall {
+    fn tick(&mut self, input: &DeviceInput, _dt_s: f64) -> SimOutput {
+        let t = self.ticks;
+        self.ticks += 1;
+        for i in 0..self.work_per_tick {
+            self.acc = (self.acc + f64::from(i)).sin();
+        }
+        std::hint::black_box(self.acc);
+        let z = input.position_m[2];
+        let depth = self.wall_z_m - z;
+        let mut f = if depth > 0.0 {
+            self.stiffness_n_per_m * depth - self.damping_n_s_per_m * input.velocity_m_s[2]
+        } else {
+            0.0
+        };
+        if self.nan_at_tick == Some(t) {
+            f = f64::NAN;
+        }
+        SimOutput {
+            force_n: [0.0, 0.0, f],
+            contact: depth > 0.0,
+            tool_m: input.position_m,
+            fault: false,
+        }
+    }
+    fn reset(&mut self) {
+        self.ticks = 0;
+        self.nan_at_tick = None;
+    }
+    fn nodes(&self) -> usize {
+        0
+    }
+    fn name(&self) -> String {
+        "spring wall".into()
+    }
+}

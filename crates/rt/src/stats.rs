@@ -1,0 +1,169 @@
+//! Timing statistics of a run: fixed-size histograms (allocated once, before
+//! the first tick) from which the percentiles are read at the end.
+
+use serde::Serialize;
+
+/// Bins of 100 ns up to this many nanoseconds ...
+const FINE_LIMIT_NS: u64 = 2_000_000;
+const FINE_BIN_NS: u64 = 100;
+/// ... then bins of 10 us up to one second; anything above lands in the
+/// last bin (the exact maximum is kept separately).
+const COARSE_LIMIT_NS: u64 = 1_000_000_000;
+const COARSE_BIN_NS: u64 = 10_000;
+const FINE_BINS: usize = (FINE_LIMIT_NS / FINE_BIN_NS) as usize;
+const COARSE_BINS: usize = ((COARSE_LIMIT_NS - FINE_LIMIT_NS) / COARSE_BIN_NS) as usize + 1;
+
+/// A histogram of durations: 100 ns resolution below 2 ms, 10 us above;
+/// recording is O(1) and never allocates.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    bins: Vec<u32>,
+    count: u64,
+    max_ns: u64,
+    sum_ns: u128,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    /// An empty histogram (allocates its bins, about 480 KB).
+    pub fn new() -> Self {
+        Self {
+            bins: vec![0; FINE_BINS + COARSE_BINS],
+            count: 0,
+            max_ns: 0,
+            sum_ns: 0,
+        }
+    }
+
+    fn bin(ns: u64) -> usize {
+        if ns < FINE_LIMIT_NS {
+            (ns / FINE_BIN_NS) as usize
+        } else {
+            let c = ((ns.min(COARSE_LIMIT_NS) - FINE_LIMIT_NS) / COARSE_BIN_NS) as usize;
+            FINE_BINS + c.min(COARSE_BINS - 1)
+        }
+    }
+
+    /// The upper edge of bin `b` (ns).
+    fn upper_ns(b: usize) -> u64 {
+        if b < FINE_BINS {
+            (b as u64 + 1) * FINE_BIN_NS
+        } else {
+            FINE_LIMIT_NS + (b - FINE_BINS) as u64 * COARSE_BIN_NS + COARSE_BIN_NS
+        }
+    }
+
+    /// Adds one duration (ns).
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let b = Self::bin(ns);
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.count += 1;
+        self.sum_ns += ns as u128;
+        if ns > self.max_ns {
+            self.max_ns = ns;
+        }
+    }
+
+    /// Durations recorded.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The largest duration recorded (ns), exact.
+    pub fn max_ns(&self) -> u64 {
+        self.max_ns
+    }
+
+    /// The mean (ns), 0 when empty.
+    pub fn mean_ns(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum_ns as f64 / self.count as f64
+        }
+    }
+
+    /// The `q`-quantile (0..=1) in ns: the upper edge of the bin holding it,
+    /// capped by the exact maximum (so within one bin width above the true
+    /// value). 0 when empty.
+    pub fn quantile_ns(&self, q: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (b, &n) in self.bins.iter().enumerate() {
+            seen += n as u64;
+            if seen >= rank {
+                if b == self.bins.len() - 1 {
+                    return self.max_ns; // the overflow bin has no upper edge
+                }
+                return Self::upper_ns(b).min(self.max_ns);
+            }
+        }
+        self.max_ns
+    }
+
+    /// p50, p99 and max in microseconds.
+    pub fn summary_us(&self) -> Percentiles {
+        Percentiles {
+            p50: self.quantile_ns(0.50) as f64 / 1e3,
+            p99: self.quantile_ns(0.99) as f64 / 1e3,
+            max: self.max_ns as f64 / 1e3,
+            mean: self.mean_ns() / 1e3,
+        }
+    }
+}
+
+/// The usual percentiles of a duration, in microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Median (us).
+    pub p50: f64,
+    /// 99th percentile (us).
+    pub p99: f64,
+    /// Maximum (us).
+    pub max: f64,
+    /// Mean (us).
+    pub mean: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_of_a_known_set() {
+        let mut h = Histogram::new();
+        for i in 1..=1000u64 {
+            h.record(i * 1000); // 1 us .. 1000 us
+        }
+        assert_eq!(h.count(), 1000);
+        assert_eq!(h.max_ns(), 1_000_000);
+        let p50 = h.quantile_ns(0.5);
+        assert!((500_000..=500_100).contains(&p50), "{p50}");
+        let p99 = h.quantile_ns(0.99);
+        assert!((990_000..=990_100).contains(&p99), "{p99}");
+        assert_eq!(h.quantile_ns(1.0), 1_000_000);
+        let s = h.summary_us();
+        assert!((s.mean - 500.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn coarse_range_and_overflow() {
+        let mut h = Histogram::new();
+        h.record(5_000_000);
+        h.record(3_000_000_000);
+        assert_eq!(h.max_ns(), 3_000_000_000);
+        let p50 = h.quantile_ns(0.5);
+        assert!((5_000_000..=5_010_000).contains(&p50), "{p50}");
+        assert_eq!(h.quantile_ns(1.0), 3_000_000_000);
+        assert_eq!(Histogram::new().quantile_ns(0.5), 0);
+    }
+}
