@@ -21,6 +21,7 @@
 
 #![warn(missing_docs)]
 
+pub mod client;
 pub mod clock;
 pub mod device;
 pub mod protocol;
