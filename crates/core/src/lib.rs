@@ -31,6 +31,7 @@
 pub mod cnn;
 pub mod field;
 pub mod grid;
+pub mod haptics;
 pub mod kernel;
 pub mod lattice;
 pub mod material;

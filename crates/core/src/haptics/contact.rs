@@ -1,0 +1,272 @@
+//! Contact response: the touched cells are carried to the tool's surface
+//! and held there while the tool pushes, and let go when the tissue would
+//! pull on the tool.
+//!
+//! # Holding
+//!
+//! A cell that the tool touches (eq. 19, [`crate::haptics::collision`]) is
+//! **engaged**: its deformed position `q = p + u` is projected radially onto
+//! the contact sphere `||x - c|| = r_c`, `r_c = r_t + r_n` (tool radius plus
+//! node radius, so the node sphere rests on the tool sphere), and the cell's
+//! free displacement components are fixed there ([`Cnn::fix`]). Every tick,
+//! before the network is stepped, every held cell is projected again onto
+//! the sphere around the tool's new centre: it follows the tool in and out
+//! (a rigid, frictionless-in-the-limit sphere: the projection is radial, so a
+//! held cell slides over the sphere as the tool moves sideways).
+//!
+//! Components that the scenario itself fixed (supports, rollers, symmetry
+//! planes) are never taken over: the contact holds only the others, and a
+//! cell fixed in all three by the scenario is never engaged. Releasing a
+//! cell frees only the components the contact held
+//! ([`Cnn::release_components`]), so the scenario's supports survive any
+//! contact.
+//!
+//! # The release rule (no sticking)
+//!
+//! After the step, the reaction at a held cell `R_i` ([`Cnn::reaction`],
+//! restricted to the components the contact holds) is the force the tool
+//! exerts on the cell. With `n_i = (q_i - c) / ||q_i - c||` the outward
+//! normal of the tool at the cell, the contact is compressive while
+//! `R_i . n_i > f_release` (`f_release` = [`ContactSet::release_threshold_n`],
+//! 0 N by default). A cell with `R_i . n_i <= f_release` would need the tool
+//! to pull it: it is released on that tick and contributes nothing to the
+//! force. A released cell is free; it is engaged again only if it
+//! penetrates the tool again. Hence the tool never pulls the tissue, and the
+//! force on the tool always has a non-negative component along each held
+//! cell's normal.
+//!
+//! # The force
+//!
+//! The tissue's force on the tool is minus the sum of the reactions of the
+//! held cells: elastic, viscous and inertial (`K u + C v + M a - f` after a
+//! dynamic step), i.e. the paper's "displacement, velocity and acceleration
+//! of the target node and its neighbours".
+
+use crate::cnn::{Cnn, Components, NodeId};
+use crate::real::Real;
+
+use super::collision::dist2;
+
+/// One held cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Held {
+    /// The cell.
+    pub node: NodeId,
+    /// Its rest position (m).
+    pub rest_m: [f64; 3],
+    /// The components the contact holds.
+    pub comps: Components,
+}
+
+/// What resolving the contacts after a step gave.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Resolution {
+    /// The tissue's force on the tool: minus the sum of the held cells'
+    /// reactions (N, scene frame).
+    pub force_n: [f64; 3],
+    /// Cells still held.
+    pub held: usize,
+    /// Cells released by the no-sticking rule on this tick.
+    pub released: usize,
+    /// Largest displacement magnitude of a held cell (m): the indentation.
+    pub indentation_m: f64,
+}
+
+/// The set of held cells, preallocated.
+#[derive(Debug, Clone)]
+pub struct ContactSet {
+    held: Vec<Held>,
+    /// Whether each padded lattice node is held.
+    is_held: Vec<bool>,
+    capacity: usize,
+    /// Engagements refused because the set was full (since creation).
+    pub overflow: u64,
+    /// `f_release` of the release rule (N).
+    pub release_threshold_n: f64,
+}
+
+/// The point of the sphere `(c, r)` nearest `q`, radially; `fallback` (a
+/// unit vector) is the direction used when `q` is at the centre.
+#[inline]
+pub fn project_to_sphere(q: [f64; 3], c: [f64; 3], r: f64, fallback: [f64; 3]) -> [f64; 3] {
+    let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
+    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let n = if len > 1e-12 * r.max(1e-300) && len.is_finite() {
+        [d[0] / len, d[1] / len, d[2] / len]
+    } else {
+        fallback
+    };
+    [c[0] + r * n[0], c[1] + r * n[1], c[2] + r * n[2]]
+}
+
+impl ContactSet {
+    /// A set holding at most `capacity` cells of a lattice of
+    /// `lattice_len` padded nodes.
+    pub fn new(capacity: usize, lattice_len: usize) -> Self {
+        Self {
+            held: Vec::with_capacity(capacity),
+            is_held: vec![false; lattice_len],
+            capacity,
+            overflow: 0,
+            release_threshold_n: 0.0,
+        }
+    }
+
+    /// The held cells.
+    pub fn held(&self) -> &[Held] {
+        &self.held
+    }
+
+    /// Number of held cells.
+    pub fn len(&self) -> usize {
+        self.held.len()
+    }
+
+    /// Whether no cell is held.
+    pub fn is_empty(&self) -> bool {
+        self.held.is_empty()
+    }
+
+    /// Largest number of cells the set holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Whether `n` is held.
+    #[inline]
+    pub fn contains(&self, n: NodeId) -> bool {
+        self.is_held[n.index()]
+    }
+
+    /// Moves every held cell onto the contact sphere `(c, r_c)` (m): the
+    /// constraint of the coming step.
+    pub fn carry<T: Real>(&mut self, cnn: &mut Cnn<T>, c: [f64; 3], r_c: f64) {
+        for h in &self.held {
+            let u = cnn.displacement(h.node);
+            let q = add(h.rest_m, u);
+            let target = project_to_sphere(q, c, r_c, outward(h.rest_m, c));
+            cnn.fix(h.node, h.comps, sub(target, h.rest_m));
+        }
+    }
+
+    /// Engages cell `n` (rest position `rest_m`, deformed position `q`):
+    /// holds its free components on the contact sphere `(c, r_c)`. Returns
+    /// false (and counts an overflow) if the set is full, false if the
+    /// scenario fixes all its components or it is already held.
+    pub fn engage<T: Real>(
+        &mut self,
+        cnn: &mut Cnn<T>,
+        n: NodeId,
+        rest_m: [f64; 3],
+        q: [f64; 3],
+        c: [f64; 3],
+        r_c: f64,
+    ) -> bool {
+        if self.is_held[n.index()] {
+            return false;
+        }
+        let scenario = cnn.fixed(n);
+        let comps = Components(Components::ALL.0 & !scenario.0);
+        if comps == Components::NONE {
+            return false;
+        }
+        if self.held.len() >= self.capacity {
+            self.overflow += 1;
+            return false;
+        }
+        let target = project_to_sphere(q, c, r_c, outward(rest_m, c));
+        cnn.fix(n, comps, sub(target, rest_m));
+        self.is_held[n.index()] = true;
+        self.held.push(Held {
+            node: n,
+            rest_m,
+            comps,
+        });
+        true
+    }
+
+    /// After a step: applies the release rule and sums the force on the
+    /// tool (see the module docs). `c` is the tool centre of the step (m).
+    pub fn resolve<T: Real>(&mut self, cnn: &mut Cnn<T>, c: [f64; 3]) -> Resolution {
+        let mut out = Resolution::default();
+        let mut i = 0;
+        while i < self.held.len() {
+            let h = self.held[i];
+            let r = cnn.reaction(h.node);
+            let r = std::array::from_fn::<f64, 3, _>(|a| if h.comps.has(a) { r[a] } else { 0.0 });
+            let u = cnn.displacement(h.node);
+            let q = add(h.rest_m, u);
+            let d = sub(q, c);
+            let len = dist2(q, c).sqrt();
+            let n = if len > 0.0 {
+                d.map(|x| x / len)
+            } else {
+                outward(h.rest_m, c)
+            };
+            let normal = r[0] * n[0] + r[1] * n[1] + r[2] * n[2];
+            // NaN reactions are kept (not released) so that the fault shows
+            // in the force and the scene zeroes it.
+            if normal <= self.release_threshold_n {
+                cnn.release_components(h.node, h.comps);
+                self.is_held[h.node.index()] = false;
+                self.held.swap_remove(i);
+                out.released += 1;
+                continue;
+            }
+            for a in 0..3 {
+                out.force_n[a] -= r[a];
+            }
+            let um = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+            if um > out.indentation_m || um.is_nan() {
+                out.indentation_m = um;
+            }
+            i += 1;
+        }
+        out.held = self.held.len();
+        out
+    }
+
+    /// Releases every held cell (their scenario constraints stay).
+    pub fn release_all<T: Real>(&mut self, cnn: &mut Cnn<T>) {
+        for h in &self.held {
+            cnn.release_components(h.node, h.comps);
+            self.is_held[h.node.index()] = false;
+        }
+        self.held.clear();
+    }
+}
+
+#[inline]
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+#[inline]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// Unit vector from `c` to `p`, or +z if they coincide.
+#[inline]
+fn outward(p: [f64; 3], c: [f64; 3]) -> [f64; 3] {
+    let d = sub(p, c);
+    let len = dist2(p, c).sqrt();
+    if len > 0.0 && len.is_finite() {
+        d.map(|x| x / len)
+    } else {
+        [0.0, 0.0, 1.0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn projection() {
+        let p = project_to_sphere([0.0, 0.0, 0.5], [0.0; 3], 2.0, [1.0, 0.0, 0.0]);
+        assert_eq!(p, [0.0, 0.0, 2.0]);
+        let p = project_to_sphere([0.0; 3], [0.0; 3], 2.0, [1.0, 0.0, 0.0]);
+        assert_eq!(p, [2.0, 0.0, 0.0]);
+    }
+}

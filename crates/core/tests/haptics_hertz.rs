@@ -1,0 +1,102 @@
+//! Indentation against Hertz: a rigid sphere of radius R pressed
+//! quasi-statically to depth d into a block 6R wide and 3R deep.
+//!
+//! A quarter of the block (x, y >= 0, 3R x 3R x 3R) with the symmetry planes
+//! x = 0 and y = 0 as rollers and a roller bottom; the sphere's axis is the
+//! block's edge x = y = 0. The contacted cells are pushed onto the sphere
+//! (node radius 0, so the cells' centres lie on the sphere's surface) by
+//! the haptic scene itself in quasi-static mode; each depth is iterated
+//! until the contact set settles. The total force is four times the
+//! quarter's.
+//!
+//! Hertz: F = 4/3 E* sqrt(R) d^(3/2), E* = E / (1 - nu^2).
+
+use hapticell_core::haptics::{HapticScene, SceneConfig, StepMode};
+use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Method, Region, SolveOptions};
+
+const E: f64 = 1800.0;
+const NU: f64 = 0.45;
+
+/// Relative errors `(F - F_hertz) / F_hertz` at each `d/R` of `ratios`, for
+/// a sphere of `cells_per_radius` cells.
+fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
+    let h = 1e-3;
+    let r = cells_per_radius as f64 * h;
+    let n = 3 * cells_per_radius;
+    let top = n as f64 * h;
+    let mat = Material::from_young_poisson(E, NU, 1000.0, 0.0).unwrap();
+    let grid = Grid::new_box([0.0; 3], h, [n, n, n], mat).unwrap();
+    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+    let big = 10.0;
+    let plane = |axis: usize| {
+        let mut min = [-big; 3];
+        let mut max = [big; 3];
+        min[axis] = -0.1 * h;
+        max[axis] = 0.1 * h;
+        Region::Box { min, max }
+    };
+    for (axis, comp) in [(0, Components::X), (1, Components::Y), (2, Components::Z)] {
+        for c in cnn.cells_in(&plane(axis)) {
+            cnn.fix(c, comp, [0.0; 3]);
+        }
+    }
+    let mut cfg = SceneConfig::new(r);
+    cfg.node_radius_m = Some(0.0);
+    cfg.mode = StepMode::QuasiStatic;
+    cfg.solve = SolveOptions {
+        tolerance: 1e-7,
+        max_iterations: 5000,
+        method: Method::Cg,
+    };
+    let mut scene = HapticScene::new(cnn, cfg).unwrap();
+    let e_star = E / (1.0 - NU * NU);
+    let mut out = Vec::new();
+    let mut d = 0.0;
+    let d_max = ratios.iter().cloned().fold(0.0, f64::max) * r;
+    let increments = 4 * cells_per_radius;
+    let step = d_max / increments as f64;
+    let mut next = 0;
+    for _ in 0..increments {
+        d += step;
+        let center = [0.0, 0.0, top + r - d];
+        let mut force = 0.0;
+        for _ in 0..50 {
+            let t = scene.tick(center, 1e-3);
+            assert!(t.fault.is_none(), "{t:?}");
+            force = 4.0 * t.raw_force_n[2];
+            if t.engaged == 0 && t.released == 0 {
+                break;
+            }
+        }
+        while next < ratios.len() && d >= ratios[next] * r - 1e-12 {
+            let hertz = 4.0 / 3.0 * e_star * r.sqrt() * d.powf(1.5);
+            out.push((d / r, force, (force - hertz) / hertz));
+            next += 1;
+        }
+    }
+    for &(ratio, f, err) in &out {
+        println!(
+            "R = {cells_per_radius} h: d/R = {ratio:.2}: F = {f:.4e} N, Hertz {:.4e} N, error {:+.1}%",
+            f / (1.0 + err),
+            100.0 * err
+        );
+    }
+    out
+}
+
+#[test]
+fn hertz_indentation_within_20_percent_and_converging() {
+    let ratios = [0.1, 0.2, 0.3];
+    let coarse = indent(4, &ratios);
+    let fine = indent(8, &ratios);
+    let worst = |v: &[(f64, f64, f64)]| v.iter().map(|x| x.2.abs()).fold(0.0, f64::max);
+    for &(ratio, _, err) in &fine {
+        assert!(err.abs() < 0.2, "R = 8h, d/R = {ratio}: error {err}");
+    }
+    assert!(
+        worst(&fine) < worst(&coarse),
+        "error does not shrink with h: {} (R = 8h) vs {} (R = 4h)",
+        worst(&fine),
+        worst(&coarse)
+    );
+}
