@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod output;
+mod scenario;
 
 /// Real-time haptic simulation of soft tissue (a cellular neural network on
 /// a cubic grid, after Sabouri-Manesh et al.).

@@ -1,12 +1,683 @@
-//! `hapticell simulate`.
+//! `hapticell simulate SCENARIO.toml [--out DIR]`: a scenario run headless,
+//! as fast as it goes, with its outputs written to a folder.
 
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
 use clap::Args;
+use hapticell_core::SolveReport;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde_json::{Value, json};
+
+use crate::output::plot::{Labels, Series, line_plot};
+use crate::output::vtk::{VtkMesh, pvd};
+use crate::output::{Csv, OutDir, num};
+use crate::scenario::build::Model;
+use crate::scenario::{Scenario, Solve};
 
 /// Options of `hapticell simulate`.
 #[derive(Debug, Args)]
-pub struct SimulateArgs {}
+#[command(
+    long_about = "Runs a scenario headless, as fast as it can (not in real time), and writes \
+its outputs: summary.json, probes.csv, reaction.csv (with [[displacement]]), tool.csv (with \
+[tool]), VTK files (result.vtu; for dynamic runs also frames/*.vtu and result.pvd) and PNG \
+plots. Scenario files are TOML in SI units (m, s, N, Pa, kg/m^3); see docs/scenario-format.md.",
+    after_help = "Exit status: 0 on success; 1 with a one-line `error: FILE:LINE: `KEY`: reason` \
+for a bad scenario."
+)]
+pub struct SimulateArgs {
+    /// The scenario file (TOML; lengths in m, times in s, forces in N,
+    /// moduli and tractions in Pa, densities in kg/m^3, viscosity in Pa s).
+    pub scenario: PathBuf,
+
+    /// Output folder. Default: `hapticell-out/<scenario file name without
+    /// .toml>` in the current folder. Created if missing; refused if it
+    /// exists and is not empty, unless --force.
+    #[arg(long, short, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Write into a non-empty output folder, replacing the files of the same
+    /// names (other files are left alone).
+    #[arg(long)]
+    pub force: bool,
+
+    /// Only load and check the scenario (and build its model); write nothing.
+    #[arg(long)]
+    pub check: bool,
+
+    /// Skip the VTK files (.vtu, .pvd).
+    #[arg(long)]
+    pub no_vtk: bool,
+
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+
+    /// Print nothing on success (errors still go to standard error).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
 /// Runs `hapticell simulate`.
-pub fn run(_args: SimulateArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`hapticell simulate` is not available in this build yet (issue 3)")
+pub fn run(args: SimulateArgs) -> Result<()> {
+    let sc = Scenario::load(&args.scenario)?;
+    // Build once before touching the output folder, so that a bad
+    // scenario writes nothing.
+    let model = Model::build(&sc)?;
+    if args.check {
+        if !args.quiet {
+            println!(
+                "{}: ok ({} nodes, {} cells)",
+                args.scenario.display(),
+                model.cnn.cell_count(),
+                model.cnn.grid().active_cube_count()
+            );
+        }
+        return Ok(());
+    }
+    let dir = args.out.clone().unwrap_or_else(|| default_out(&args.scenario));
+    let out = OutDir::prepare(&dir, args.force)?;
+    let opts = Outputs {
+        vtk: !args.no_vtk,
+        plots: !args.no_plots,
+    };
+    let summary = match &sc.sweep_velocities {
+        None => {
+            let mut progress = Progress::new(total_steps(&sc));
+            let r = simulate(&sc, model, &out, &opts, &mut progress)?;
+            progress.finish();
+            out.write("summary.json", pretty(&r.summary).as_bytes())?;
+            r.summary
+        }
+        Some(vs) => sweep(&sc, vs, &out, &opts)?,
+    };
+    if !args.quiet {
+        print_summary(&out.root, &summary);
+    }
+    Ok(())
+}
+
+/// `hapticell-out/<stem>`.
+pub fn default_out(scenario: &Path) -> PathBuf {
+    let stem = scenario
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scenario".into());
+    Path::new("hapticell-out").join(stem)
+}
+
+fn pretty(v: &Value) -> String {
+    let mut s = serde_json::to_string_pretty(v).expect("JSON of plain values");
+    s.push('\n');
+    s
+}
+
+fn print_summary(dir: &Path, s: &Value) {
+    let solve = &s["solve"];
+    let what = match solve["kind"].as_str() {
+        Some("static") => format!(
+            "static solve, {} iterations, residual {:.2e}",
+            solve["iterations"], solve["relative_residual"].as_f64().unwrap_or(f64::NAN)
+        ),
+        Some("dynamic") => format!(
+            "dynamic, {} steps, {} iterations",
+            solve["steps"], solve["iterations"]
+        ),
+        _ => format!("sweep of {} runs", s["runs"].as_array().map_or(0, |r| r.len())),
+    };
+    println!(
+        "{}: {} nodes, {} cells; {}; max displacement {:.4e} m; {:.2} s",
+        dir.display(),
+        s["nodes"],
+        s["cells"],
+        what,
+        s["max_displacement"].as_f64().unwrap_or(f64::NAN),
+        solve["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+    );
+}
+
+/// Which optional outputs to write.
+#[derive(Debug, Clone, Copy)]
+pub struct Outputs {
+    /// VTK files.
+    pub vtk: bool,
+    /// PNG plots.
+    pub plots: bool,
+}
+
+/// A progress bar on standard error, shown only when it is a terminal and
+/// the run has taken more than a second.
+struct Progress {
+    bar: ProgressBar,
+    start: Instant,
+    shown: bool,
+    enabled: bool,
+}
+
+impl Progress {
+    fn new(total: u64) -> Self {
+        let bar = ProgressBar::with_draw_target(Some(total.max(1)), ProgressDrawTarget::hidden());
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps, eta {eta}")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        Self {
+            bar,
+            start: Instant::now(),
+            shown: false,
+            enabled: std::io::stderr().is_terminal(),
+        }
+    }
+    fn inc(&mut self) {
+        self.bar.inc(1);
+        if self.enabled && !self.shown && self.start.elapsed() > Duration::from_secs(1) {
+            self.bar.set_draw_target(ProgressDrawTarget::stderr());
+            self.shown = true;
+        }
+    }
+    fn finish(&self) {
+        if self.shown {
+            self.bar.finish_and_clear();
+        }
+    }
+}
+
+fn total_steps(sc: &Scenario) -> u64 {
+    match sc.solve {
+        Solve::Static => 1,
+        Solve::Dynamic {
+            dt_s, duration_s, ..
+        } => steps(dt_s, duration_s),
+    }
+}
+
+fn steps(dt_s: f64, duration_s: f64) -> u64 {
+    ((duration_s / dt_s).round() as u64).max(1)
+}
+
+/// The result of one run.
+pub struct RunResult {
+    /// summary.json.
+    pub summary: Value,
+    /// Per probe: `(t, u)` (s, m).
+    pub probes: Vec<(String, Vec<(f64, [f64; 3])>)>,
+    /// `(t, fraction of the first [[displacement]] reached)`.
+    pub applied: Vec<(f64, f64)>,
+}
+
+/// Runs one scenario into `out`.
+fn simulate(
+    sc: &Scenario,
+    mut model: Model,
+    out: &OutDir,
+    opts: &Outputs,
+    progress: &mut Progress,
+) -> Result<RunResult> {
+    let started = Instant::now();
+    let mesh = opts.vtk.then(|| VtkMesh::new(&model.cnn));
+    let mut rec = Recorder::new(&model, sc.tool.is_some());
+    let mut files: Vec<String> = Vec::new();
+    let solve_json;
+    match sc.solve {
+        Solve::Static => {
+            model.apply(None);
+            let rep = model.cnn.solve_static(&model.options);
+            check_state(&model, 0.0)?;
+            progress.inc();
+            rec.record(&model, 0.0, 1.0);
+            if let Some(m) = &mesh {
+                out.write("result.vtu", m.render(&model.cnn, None).as_bytes())?;
+                files.push("result.vtu".into());
+            }
+            solve_json = json!({
+                "kind": "static",
+                "iterations": rep.iterations,
+                "relative_residual": rep.relative_residual,
+                "converged": rep.converged,
+                "saturated": rep.saturated,
+                "tolerance": sc.tolerance,
+                "method": method_name(sc),
+                "wall_time_s": started.elapsed().as_secs_f64(),
+            });
+            if !rep.converged {
+                eprintln!(
+                    "warning: the static solve stopped at relative residual {:.3e} after {} iterations (tolerance {:.1e})",
+                    rep.relative_residual, rep.iterations, sc.tolerance
+                );
+            }
+        }
+        Solve::Dynamic {
+            dt_s,
+            duration_s,
+            output_every_s,
+        } => {
+            if sc.tool.is_some() {
+                bail!(
+                    "{}: `tool`: [tool] is not supported by `simulate` in this build yet",
+                    sc.source.file.display()
+                );
+            }
+            let n = steps(dt_s, duration_s);
+            let every = ((output_every_s / dt_s).round() as u64).max(1);
+            let mut frames: Vec<(f64, String)> = Vec::new();
+            let frame = |model: &Model, t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
+                if let Some(m) = mesh.as_ref().filter(|_| sc.vtk_frames) {
+                    let name = format!("frames/frame_{:06}.vtu", frames.len());
+                    out.write(&name, m.render(&model.cnn, Some(t)).as_bytes())?;
+                    frames.push((t, name));
+                }
+                Ok(())
+            };
+            rec.record(&model, 0.0, first_fraction(&model, 0.0));
+            frame(&model, 0.0, &mut frames)?;
+            let mut stats = StepStats::default();
+            for s in 1..=n {
+                let t = s as f64 * dt_s;
+                model.apply(Some(t));
+                let rep = model.cnn.step(dt_s, &model.options);
+                stats.add(&rep);
+                check_state(&model, t)?;
+                progress.inc();
+                if s % every == 0 || s == n {
+                    rec.record(&model, t, first_fraction(&model, t));
+                    frame(&model, t, &mut frames)?;
+                }
+            }
+            if let Some(m) = &mesh {
+                out.write("result.vtu", m.render(&model.cnn, Some(n as f64 * dt_s)).as_bytes())?;
+                files.push("result.vtu".into());
+                if sc.vtk_frames {
+                    out.write("result.pvd", pvd(&frames).as_bytes())?;
+                    files.push("result.pvd".into());
+                    files.extend(frames.iter().map(|f| f.1.clone()));
+                }
+            }
+            if stats.unconverged > 0 {
+                eprintln!(
+                    "warning: {} of {} steps stopped short of the tolerance {:.1e} (worst relative residual {:.3e})",
+                    stats.unconverged, n, sc.tolerance, stats.max_residual
+                );
+            }
+            solve_json = json!({
+                "kind": "dynamic",
+                "steps": n,
+                "dt": dt_s,
+                "duration": n as f64 * dt_s,
+                "output_every": every as f64 * dt_s,
+                "iterations": stats.iterations,
+                "relative_residual": stats.last_residual,
+                "max_relative_residual": stats.max_residual,
+                "unconverged_steps": stats.unconverged,
+                "saturated": stats.saturated,
+                "tolerance": sc.tolerance,
+                "method": method_name(sc),
+                "wall_time_s": started.elapsed().as_secs_f64(),
+            });
+        }
+    }
+
+    out.write("probes.csv", rec.probes_csv.as_str().as_bytes())?;
+    files.push("probes.csv".into());
+    if let Some(r) = &rec.reaction_csv {
+        out.write("reaction.csv", r.as_str().as_bytes())?;
+        files.push("reaction.csv".into());
+    }
+    if opts.plots {
+        files.extend(rec.plots(out, matches!(sc.solve, Solve::Static))?);
+    }
+    let mut files_sorted = vec!["summary.json".to_string()];
+    files_sorted.extend(files);
+
+    let cnn = &model.cnn;
+    let probes: Vec<Value> = model
+        .probes
+        .iter()
+        .map(|p| {
+            json!({
+                "name": p.name,
+                "at": p.at,
+                "node": p.node_m,
+                "node_index": cnn.ijk(p.node),
+                "u": cnn.displacement(p.node),
+            })
+        })
+        .collect();
+    let m = &sc.material;
+    let mut summary = json!({
+        "scenario": sc.source.file.display().to_string(),
+        "hapticell_version": env!("CARGO_PKG_VERSION"),
+        "nodes": cnn.cell_count(),
+        "cells": cnn.grid().active_cube_count(),
+        "spacing": cnn.grid().spacing_m(),
+        "templates": sc.templates.name(),
+        "material": {
+            "lambda": m.lambda_pa, "mu": m.mu_pa, "young": m.young(), "poisson": m.poisson(),
+            "density": m.density_kg_m3, "viscosity": m.viscosity_pa_s,
+        },
+        "materials": cnn.grid().materials().len(),
+        "solve": solve_json,
+        "probes": probes,
+        "max_displacement": cnn.max_displacement_m(),
+        "fixed_nodes": model.fixed_nodes.len(),
+        "driven_nodes": model.driven.len(),
+        "files": files_sorted,
+    });
+    if !model.drives.is_empty() {
+        summary["reaction"] = json!(model.drive_reaction());
+    }
+    Ok(RunResult {
+        summary,
+        probes: rec.series,
+        applied: rec.applied,
+    })
+}
+
+fn method_name(sc: &Scenario) -> &'static str {
+    match sc.method {
+        hapticell_core::Method::Cg => "cg",
+        hapticell_core::Method::Jacobi => "jacobi",
+    }
+}
+
+/// The fraction of the first `[[displacement]]` reached at `t_s` (1 if none).
+fn first_fraction(model: &Model, t_s: f64) -> f64 {
+    model.drives.first().map_or(1.0, |d| d.disp.fraction_at(t_s))
+}
+
+fn check_state(model: &Model, t_s: f64) -> Result<()> {
+    if !model.cnn.is_finite() {
+        bail!(
+            "the displacement became non-finite at t = {t_s} s (an unstable or ill-posed scenario: check the supports and the material)"
+        );
+    }
+    Ok(())
+}
+
+#[derive(Debug, Default)]
+struct StepStats {
+    iterations: u64,
+    last_residual: f64,
+    max_residual: f64,
+    unconverged: u64,
+    saturated: u64,
+}
+
+impl StepStats {
+    fn add(&mut self, r: &SolveReport) {
+        self.iterations += r.iterations as u64;
+        self.last_residual = r.relative_residual;
+        self.max_residual = self.max_residual.max(r.relative_residual);
+        self.unconverged += u64::from(!r.converged);
+        self.saturated += r.saturated as u64;
+    }
+}
+
+/// Rows of probes.csv and reaction.csv, and the series for the plots.
+struct Recorder {
+    probes_csv: Csv,
+    reaction_csv: Option<Csv>,
+    series: Vec<(String, Vec<(f64, [f64; 3])>)>,
+    reaction: Vec<(f64, [f64; 3])>,
+    applied: Vec<(f64, f64)>,
+}
+
+impl Recorder {
+    fn new(model: &Model, _tool: bool) -> Self {
+        Self {
+            probes_csv: Csv::new("t,name,ux,uy,uz"),
+            reaction_csv: (!model.drives.is_empty()).then(|| Csv::new("t,fx,fy,fz")),
+            series: model
+                .probes
+                .iter()
+                .map(|p| (p.name.clone(), Vec::new()))
+                .collect(),
+            reaction: Vec::new(),
+            applied: Vec::new(),
+        }
+    }
+
+    fn record(&mut self, model: &Model, t: f64, fraction: f64) {
+        for (p, s) in model.probes.iter().zip(&mut self.series) {
+            let u = model.cnn.displacement(p.node);
+            self.probes_csv
+                .row(&[num(t), p.name.clone(), num(u[0]), num(u[1]), num(u[2])]);
+            s.1.push((t, u));
+        }
+        if let Some(csv) = &mut self.reaction_csv {
+            let f = model.drive_reaction();
+            csv.row(&[num(t), num(f[0]), num(f[1]), num(f[2])]);
+            self.reaction.push((t, f));
+        }
+        self.applied.push((t, fraction));
+    }
+
+    fn plots(&self, out: &OutDir, is_static: bool) -> Result<Vec<String>> {
+        let mut files = Vec::new();
+        if !self.series.is_empty() {
+            let mut series = Vec::new();
+            if is_static {
+                for (a, name) in ["ux", "uy", "uz"].iter().enumerate() {
+                    series.push(Series {
+                        label: (*name).into(),
+                        points: self
+                            .series
+                            .iter()
+                            .enumerate()
+                            .map(|(i, s)| (i as f64, s.1[0].1[a]))
+                            .collect(),
+                        markers_only: true,
+                        dashed: false,
+                    });
+                }
+                let names: Vec<&str> = self.series.iter().map(|s| s.0.as_str()).collect();
+                let title = format!("probe displacements (static): {}", names.join(", "));
+                line_plot(
+                    &out.path("probes.png"),
+                    &Labels {
+                        title: &title,
+                        x: "probe (index, in file order)",
+                        y: "displacement (m)",
+                    },
+                    &series,
+                )?;
+            } else {
+                for (name, pts) in &self.series {
+                    for (a, c) in ["ux", "uy", "uz"].iter().enumerate() {
+                        series.push(Series::line(
+                            format!("{name} {c}"),
+                            pts.iter().map(|&(t, u)| (t, u[a])).collect(),
+                        ));
+                    }
+                }
+                line_plot(
+                    &out.path("probes.png"),
+                    &Labels {
+                        title: "probe displacements",
+                        x: "time (s)",
+                        y: "displacement (m)",
+                    },
+                    &series,
+                )?;
+            }
+            files.push("probes.png".into());
+        }
+        if !self.reaction.is_empty() && !is_static {
+            let series: Vec<Series> = ["fx", "fy", "fz"]
+                .iter()
+                .enumerate()
+                .map(|(a, c)| {
+                    Series::line(*c, self.reaction.iter().map(|&(t, f)| (t, f[a])).collect())
+                })
+                .collect();
+            line_plot(
+                &out.path("reaction.png"),
+                &Labels {
+                    title: "total reaction force on the driven nodes",
+                    x: "time (s)",
+                    y: "force (N)",
+                },
+                &series,
+            )?;
+            files.push("reaction.png".into());
+        }
+        Ok(files)
+    }
+}
+
+/// A velocity sweep: one run per velocity in `DIR/v<velocity>/`, and the
+/// combined `sweep.csv`, plots and summary in `DIR`.
+fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Result<Value> {
+    let started = Instant::now();
+    // The elastic answer at the full displacement: a static solve.
+    let mut elastic = Model::build(sc)?;
+    elastic.apply(None);
+    let rep = elastic.cnn.solve_static(&elastic.options);
+    check_state(&elastic, 0.0)?;
+    let elastic_u: Vec<[f64; 3]> = elastic
+        .probes
+        .iter()
+        .map(|p| elastic.cnn.displacement(p.node))
+        .collect();
+    let full_m = crate::scenario::norm(sc.displacements[0].item.value_m);
+
+    let total: u64 = total_steps(sc) * velocities.len() as u64;
+    let mut progress = Progress::new(total);
+    let mut runs = Vec::new();
+    let mut results = Vec::new();
+    let mut csv = Csv::new("velocity,t,applied,name,ux,uy,uz");
+    for &v in velocities {
+        let scv = sc.with_velocity(v);
+        let model = Model::build(&scv)?;
+        let label = format!("v{}", num_label(v));
+        let sub = out.sub(&label)?;
+        let r = simulate(&scv, model, &sub, opts, &mut progress)
+            .with_context(|| format!("the run at velocity {v} m/s"))?;
+        sub.write("summary.json", pretty(&r.summary).as_bytes())?;
+        for (name, pts) in &r.probes {
+            for (&(t, u), &(_, f)) in pts.iter().zip(&r.applied) {
+                csv.row(&[
+                    num(v),
+                    num(t),
+                    num(f * full_m),
+                    name.clone(),
+                    num(u[0]),
+                    num(u[1]),
+                    num(u[2]),
+                ]);
+            }
+        }
+        let mut s = r.summary.clone();
+        s["velocity"] = json!(v);
+        s["dir"] = json!(label);
+        runs.push(s);
+        results.push((v, r));
+    }
+    progress.finish();
+    out.write("sweep.csv", csv.as_str().as_bytes())?;
+    let mut files = vec!["summary.json".to_string(), "sweep.csv".into()];
+    if opts.plots {
+        for (pi, (name, _)) in results[0].1.probes.iter().enumerate() {
+            let vs_t: Vec<Series> = results
+                .iter()
+                .map(|(v, r)| {
+                    Series::line(
+                        format!("v = {v} m/s"),
+                        r.probes[pi].1.iter().map(|&(t, u)| (t, u[2])).collect(),
+                    )
+                })
+                .collect();
+            let title = format!("probe {name}: uz under the same displacement at several velocities");
+            let f1 = format!("sweep_{name}.png");
+            line_plot(
+                &out.path(&f1),
+                &Labels {
+                    title: &title,
+                    x: "time (s)",
+                    y: "uz (m)",
+                },
+                &vs_t,
+            )?;
+            let mut vs_d: Vec<Series> = results
+                .iter()
+                .map(|(v, r)| {
+                    Series::line(
+                        format!("v = {v} m/s"),
+                        r.probes[pi]
+                            .1
+                            .iter()
+                            .zip(&r.applied)
+                            .map(|(&(_, u), &(_, f))| (f * full_m, u[2]))
+                            .collect(),
+                    )
+                })
+                .collect();
+            vs_d.push(Series {
+                label: "elastic (static)".into(),
+                points: vec![(0.0, 0.0), (full_m, elastic_u[pi][2])],
+                markers_only: false,
+                dashed: true,
+            });
+            let title = format!("probe {name}: uz against the applied displacement");
+            let f2 = format!("sweep_{name}_vs_applied.png");
+            line_plot(
+                &out.path(&f2),
+                &Labels {
+                    title: &title,
+                    x: "applied displacement (m, along the first [[displacement]])",
+                    y: "uz (m)",
+                },
+                &vs_d,
+            )?;
+            files.extend([f1, f2]);
+        }
+    }
+    let first = &results[0].1.summary;
+    let elastic_probes: Vec<Value> = elastic
+        .probes
+        .iter()
+        .zip(&elastic_u)
+        .map(|(p, u)| json!({"name": p.name, "node": p.node_m, "u": u}))
+        .collect();
+    let max_disp = runs
+        .iter()
+        .filter_map(|r| r["max_displacement"].as_f64())
+        .fold(0.0, f64::max);
+    let mut solve = first["solve"].clone();
+    solve["wall_time_s"] = json!(started.elapsed().as_secs_f64());
+    Ok(json!({
+        "scenario": sc.source.file.display().to_string(),
+        "hapticell_version": env!("CARGO_PKG_VERSION"),
+        "nodes": first["nodes"],
+        "cells": first["cells"],
+        "spacing": first["spacing"],
+        "templates": first["templates"],
+        "material": first["material"],
+        "solve": solve,
+        "probes": first["probes"],
+        "max_displacement": max_disp,
+        "sweep": {
+            "velocity": velocities,
+            "applied_displacement": full_m,
+            "elastic": {
+                "relative_residual": rep.relative_residual,
+                "converged": rep.converged,
+                "probes": elastic_probes,
+            },
+        },
+        "runs": runs,
+        "files": files,
+    }))
+    .and_then(|s| {
+        out.write("summary.json", pretty(&s).as_bytes())?;
+        Ok(s)
+    })
+}
+
+/// A velocity as a folder name: `0.05` -> `0.05`, no exponent, no slash.
+fn num_label(v: f64) -> String {
+    let s = format!("{v}");
+    s.replace(['/', '\\'], "_")
 }

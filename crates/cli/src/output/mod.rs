@@ -1,0 +1,143 @@
+//! What `simulate` writes: the output folder, atomic file writes, CSV
+//! tables, VTK files and PNG plots.
+
+pub mod plot;
+pub mod vtk;
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+/// The output folder of a run.
+#[derive(Debug, Clone)]
+pub struct OutDir {
+    /// Its path.
+    pub root: PathBuf,
+}
+
+impl OutDir {
+    /// Creates `root` (and its parents); refuses an existing non-empty
+    /// folder unless `force`.
+    pub fn prepare(root: &Path, force: bool) -> Result<Self> {
+        if root.exists() {
+            if !root.is_dir() {
+                bail!("output path {} exists and is not a folder", root.display());
+            }
+            let non_empty = fs::read_dir(root)
+                .with_context(|| format!("cannot read output folder {}", root.display()))?
+                .next()
+                .is_some();
+            if non_empty && !force {
+                bail!(
+                    "output folder {} is not empty; pass --force to write into it (files of the same names are replaced)",
+                    root.display()
+                );
+            }
+        }
+        fs::create_dir_all(root)
+            .with_context(|| format!("cannot create output folder {}", root.display()))?;
+        Ok(Self {
+            root: root.to_path_buf(),
+        })
+    }
+
+    /// A sub-folder (created).
+    pub fn sub(&self, name: &str) -> Result<Self> {
+        let root = self.root.join(name);
+        fs::create_dir_all(&root)
+            .with_context(|| format!("cannot create folder {}", root.display()))?;
+        Ok(Self { root })
+    }
+
+    /// The path of `rel` in this folder.
+    pub fn path(&self, rel: &str) -> PathBuf {
+        self.root.join(rel)
+    }
+
+    /// Writes `rel` atomically.
+    pub fn write(&self, rel: &str, bytes: &[u8]) -> Result<()> {
+        atomic_write(&self.path(rel), bytes)
+    }
+}
+
+/// The temporary sibling of `path` used while writing it: same folder,
+/// hidden, ending in the same extension (so that writers that look at the
+/// extension, like the PNG encoder, still work).
+pub fn temp_sibling(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp-{}{ext}", std::process::id()))
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder,
+/// flushed to disk, then renamed over `path`. Readers see the old file or
+/// the whole new one, never a part.
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    atomic_with(path, |tmp| {
+        let mut f = fs::File::create(tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        Ok(())
+    })
+}
+
+/// Lets `write` produce a temporary file, then renames it to `path`; the
+/// temporary is removed on failure.
+pub fn atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create folder {}", dir.display()))?;
+        }
+    }
+    let tmp = temp_sibling(path);
+    if let Err(e) = write(&tmp) {
+        let _ = fs::remove_file(&tmp);
+        return Err(e.context(format!("cannot write {}", path.display())));
+    }
+    fs::rename(&tmp, path).with_context(|| {
+        let _ = fs::remove_file(&tmp);
+        format!("cannot move {} to {}", tmp.display(), path.display())
+    })
+}
+
+/// A CSV table built in memory, written at the end.
+#[derive(Debug, Clone)]
+pub struct Csv {
+    text: String,
+}
+
+impl Csv {
+    /// A table with this header line (`t,fx,fy,fz`).
+    pub fn new(header: &str) -> Self {
+        Self {
+            text: format!("{header}\n"),
+        }
+    }
+    /// Appends a row of already formatted fields.
+    pub fn row(&mut self, fields: &[String]) {
+        self.text.push_str(&fields.join(","));
+        self.text.push('\n');
+    }
+    /// The text.
+    pub fn as_str(&self) -> &str {
+        &self.text
+    }
+}
+
+/// A number for CSV and VTK: shortest round-trip form.
+pub fn num(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else {
+        format!("{x:e}")
+    }
+}

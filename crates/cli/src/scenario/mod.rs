@@ -1,0 +1,914 @@
+//! Scenario files (TOML): loading, checking, and building the engine from
+//! them. The format is `docs/scenario-format.md` (a superset of the
+//! project's interface contract).
+//!
+//! Loading goes in two passes: serde reads the file into the [`raw`] types
+//! (unknown keys and wrong types are refused there, with the line from
+//! toml's spans and the key path from `serde_path_to_error`), then
+//! [`Scenario::load`] checks the values and resolves files, and
+//! [`build::Model::build`] makes the network and checks what needs it (a
+//! region that selects no node, for one). Every error is one line naming
+//! the file, the line and the key.
+
+pub mod build;
+pub mod error;
+pub mod raw;
+
+use std::path::{Path, PathBuf};
+
+use hapticell_core::{Components, Material, Method, Region, TemplateKind};
+
+pub use error::{KeyPath, ScenarioError, Seg, Source};
+use raw::{Axis, RawBox, RawScenario, RawSphere, SolveKind};
+
+/// A region of a scenario item, with where it was written.
+#[derive(Debug, Clone)]
+pub struct Placed<T> {
+    /// The item.
+    pub item: T,
+    /// Its key path (`fixed[0]`).
+    pub key: KeyPath,
+}
+
+/// The geometry.
+#[derive(Debug, Clone)]
+pub enum Domain {
+    /// A box from `min` to `max` (m), `cubes` cubes of edge `spacing`.
+    Box {
+        /// Lower corner (m).
+        min: [f64; 3],
+        /// Number of cubes per axis.
+        cubes: [usize; 3],
+    },
+    /// A mesh file, voxelized at the spacing.
+    Mesh {
+        /// Resolved path.
+        path: PathBuf,
+        /// The unit of its coordinates.
+        units: String,
+    },
+}
+
+/// A support: components held at zero.
+#[derive(Debug, Clone, Copy)]
+pub struct Fixed {
+    /// Which nodes.
+    pub region: Region,
+    /// Which components.
+    pub components: Components,
+}
+
+/// What a load applies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoadKind {
+    /// A total force (N) split equally over the region's nodes.
+    Force([f64; 3]),
+    /// A traction (Pa) on the free faces whose centres lie in the region.
+    Traction([f64; 3]),
+}
+
+/// A load with its time window.
+#[derive(Debug, Clone, Copy)]
+pub struct Load {
+    /// Force or traction.
+    pub kind: LoadKind,
+    /// Where.
+    pub region: Region,
+    /// Active from (s).
+    pub start_s: f64,
+    /// Active until (s), inclusive; infinite when not given.
+    pub end_s: f64,
+}
+
+impl Load {
+    /// Whether the load acts at time `t_s`.
+    pub fn active_at(&self, t_s: f64) -> bool {
+        t_s >= self.start_s - 1e-12 && t_s <= self.end_s + 1e-12
+    }
+}
+
+/// Driven nodes.
+#[derive(Debug, Clone, Copy)]
+pub struct Displacement {
+    /// Final displacement (m).
+    pub value_m: [f64; 3],
+    /// Speed along `value_m` (m/s); `None`: a step at `start_s`.
+    pub velocity_m_s: Option<f64>,
+    /// When the motion starts (s).
+    pub start_s: f64,
+    /// Which components are driven.
+    pub components: Components,
+    /// Which nodes.
+    pub region: Region,
+}
+
+impl Displacement {
+    /// The fraction of `value_m` reached at time `t_s` (0 to 1).
+    pub fn fraction_at(&self, t_s: f64) -> f64 {
+        let tau = t_s - self.start_s;
+        if tau < -1e-12 {
+            return 0.0;
+        }
+        let mag = norm(self.value_m);
+        match self.velocity_m_s {
+            None => 1.0,
+            Some(_) if mag == 0.0 => 1.0,
+            Some(v) => (v * tau.max(0.0) / mag).min(1.0),
+        }
+    }
+    /// The prescribed displacement at `t_s` (m).
+    pub fn value_at(&self, t_s: f64) -> [f64; 3] {
+        let f = self.fraction_at(t_s);
+        self.value_m.map(|x| x * f)
+    }
+}
+
+/// The tool of a scenario.
+#[derive(Debug, Clone)]
+pub struct Tool {
+    /// Sphere radius (m).
+    pub radius_m: f64,
+    /// `[t, x, y, z]` keyframes (s, m), increasing in t.
+    pub path: Vec<[f64; 4]>,
+    /// Device preset name.
+    pub device: String,
+}
+
+impl Tool {
+    /// The tool centre at `t_s` (m), linear between keyframes, held before
+    /// the first and after the last.
+    pub fn position_at(&self, t_s: f64) -> [f64; 3] {
+        let p = &self.path;
+        if t_s <= p[0][0] {
+            return [p[0][1], p[0][2], p[0][3]];
+        }
+        for w in p.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if t_s <= b[0] {
+                let s = if b[0] > a[0] { (t_s - a[0]) / (b[0] - a[0]) } else { 1.0 };
+                return std::array::from_fn(|i| a[i + 1] + s * (b[i + 1] - a[i + 1]));
+            }
+        }
+        let l = p[p.len() - 1];
+        [l[1], l[2], l[3]]
+    }
+}
+
+/// How to solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Solve {
+    /// The equilibrium with every load and the final displacements.
+    Static,
+    /// A time history.
+    Dynamic {
+        /// Time step (s).
+        dt_s: f64,
+        /// Simulated time (s).
+        duration_s: f64,
+        /// Time between output rows and frames (s).
+        output_every_s: f64,
+    },
+}
+
+/// A probe.
+#[derive(Debug, Clone)]
+pub struct Probe {
+    /// Its name.
+    pub name: String,
+    /// The point asked for (m).
+    pub at: [f64; 3],
+}
+
+/// Where a region material applies.
+#[derive(Debug, Clone)]
+pub enum MaterialShape {
+    /// A box or sphere.
+    Region(Region),
+    /// Inside a closed surface mesh (resolved path, units).
+    Mesh(PathBuf, String),
+}
+
+/// A material for the cubes whose centres lie in a shape.
+#[derive(Debug, Clone)]
+pub struct RegionMaterial {
+    /// Where.
+    pub shape: MaterialShape,
+    /// What.
+    pub material: Material,
+}
+
+/// A checked scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file's text and name, for errors found later.
+    pub source: Source,
+    /// The base material.
+    pub material: Material,
+    /// The geometry.
+    pub domain: Domain,
+    /// Cube edge h (m).
+    pub spacing_m: f64,
+    /// Template builder.
+    pub templates: TemplateKind,
+    /// Output saturation (m).
+    pub displacement_scale_m: Option<f64>,
+    /// Supports.
+    pub fixed: Vec<Placed<Fixed>>,
+    /// Loads.
+    pub loads: Vec<Placed<Load>>,
+    /// Driven nodes.
+    pub displacements: Vec<Placed<Displacement>>,
+    /// The tool.
+    pub tool: Option<Placed<Tool>>,
+    /// How to solve.
+    pub solve: Solve,
+    /// Tolerance of each solve or step.
+    pub tolerance: f64,
+    /// Iterations at most per solve or step.
+    pub max_iterations: usize,
+    /// The relaxation scheme.
+    pub method: Method,
+    /// Probes.
+    pub probes: Vec<Placed<Probe>>,
+    /// Region materials, later entries win.
+    pub region_materials: Vec<Placed<RegionMaterial>>,
+    /// Loading velocities of a sweep (m/s).
+    pub sweep_velocities: Option<Vec<f64>>,
+    /// Whether dynamic runs write a `.vtu` per output time.
+    pub vtk_frames: bool,
+}
+
+/// Euclidean norm.
+pub fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn finite3(v: [f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+fn components(axes: &Option<Vec<Axis>>) -> Components {
+    match axes {
+        None => Components::ALL,
+        Some(v) => v.iter().fold(Components::NONE, |c, a| {
+            c.with(match a {
+                Axis::X => Components::X,
+                Axis::Y => Components::Y,
+                Axis::Z => Components::Z,
+            })
+        }),
+    }
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!("cannot read the scenario file: {e}"),
+        })?;
+        Self::parse(path, text)
+    }
+
+    /// Checks a scenario's text; `path` names it in errors and anchors its
+    /// relative file names.
+    pub fn parse(path: &Path, text: String) -> Result<Self, ScenarioError> {
+        let src = Source::new(path, text);
+        let raw = deserialize(&src)?;
+        Self::check(src, raw)
+    }
+
+    /// The folder relative file names are resolved against.
+    pub fn base_dir(&self) -> PathBuf {
+        match self.source.file.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        }
+    }
+
+    fn check(src: Source, raw: RawScenario) -> Result<Self, ScenarioError> {
+        let base = match src.file.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let material = material(&src, &KeyPath::root("material"), &raw.material, None)?;
+
+        // Domain.
+        let dk = KeyPath::root("domain");
+        let h = raw.domain.spacing;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(src.error(
+                &dk.key("spacing"),
+                format!("spacing must be a positive length in metres, got {h}"),
+            ));
+        }
+        let domain = match (&raw.domain.bbox, &raw.domain.mesh) {
+            (Some(_), Some(_)) => {
+                return Err(src.error(&dk, "give either `box` or `mesh`, not both"));
+            }
+            (None, None) => return Err(src.error(&dk, "needs a `box` or a `mesh`")),
+            (Some(b), None) => {
+                if raw.domain.units.is_some() {
+                    return Err(src.error(
+                        &dk.key("units"),
+                        "`units` applies to a `mesh`; a box is in metres",
+                    ));
+                }
+                let bk = dk.key("box");
+                let region = box_region(&src, &bk, b)?;
+                let Region::Box { min, max } = region else {
+                    unreachable!()
+                };
+                let mut cubes = [0usize; 3];
+                for a in 0..3 {
+                    let extent = max[a] - min[a];
+                    let n = (extent / h).round();
+                    if n < 1.0 || (n * h - extent).abs() > 1e-6 * extent.max(h) {
+                        return Err(src.error(
+                            &bk,
+                            format!(
+                                "the box's extent {extent} m along {} is not a whole number (>= 1) of cubes of spacing {h} m",
+                                ["x", "y", "z"][a]
+                            ),
+                        ));
+                    }
+                    if n > 1e7 {
+                        return Err(src.error(
+                            &bk,
+                            format!("{n} cubes along an axis is far too many; use a larger spacing"),
+                        ));
+                    }
+                    cubes[a] = n as usize;
+                }
+                hapticell_core::grid::check_size(cubes)
+                    .map_err(|e| src.error(&bk, e.to_string()))?;
+                Domain::Box { min, cubes }
+            }
+            (None, Some(m)) => {
+                let units = raw.domain.units.clone().unwrap_or_else(|| "m".into());
+                check_units(&src, &dk.key("units"), &units)?;
+                let path = resolve_file(&src, &base, &dk.key("mesh"), m, "mesh file")?;
+                Domain::Mesh { path, units }
+            }
+        };
+
+        let templates = match raw.model.templates {
+            None | Some(raw::Templates::Hex) => TemplateKind::Hex,
+            Some(raw::Templates::Fd) => TemplateKind::Fd,
+        };
+        if let Some(s) = raw.model.displacement_scale {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(src.error(
+                    &KeyPath::root("model").key("displacement_scale"),
+                    format!("must be a positive length in metres, got {s}"),
+                ));
+            }
+        }
+
+        // Solve.
+        let sk = KeyPath::root("solve");
+        let rs = &raw.solve;
+        let kind = rs.kind.unwrap_or_default();
+        let solve = match kind {
+            SolveKind::Static => {
+                for (name, v) in [
+                    ("dt", rs.dt),
+                    ("duration", rs.duration),
+                    ("output_every", rs.output_every),
+                ] {
+                    if v.is_some() {
+                        return Err(src.error(
+                            &sk.key(name),
+                            format!("`{name}` applies only to kind = \"dynamic\""),
+                        ));
+                    }
+                }
+                Solve::Static
+            }
+            SolveKind::Dynamic => {
+                let get = |name: &str, v: Option<f64>| -> Result<f64, ScenarioError> {
+                    match v {
+                        None => Err(src.error(
+                            &sk,
+                            format!("kind = \"dynamic\" needs `{name}` (seconds)"),
+                        )),
+                        Some(x) if !(x.is_finite() && x > 0.0) => Err(src.error(
+                            &sk.key(name),
+                            format!("must be a positive time in seconds, got {x}"),
+                        )),
+                        Some(x) => Ok(x),
+                    }
+                };
+                let dt_s = get("dt", rs.dt)?;
+                let duration_s = get("duration", rs.duration)?;
+                let output_every_s = match rs.output_every {
+                    None => dt_s,
+                    Some(_) => get("output_every", rs.output_every)?,
+                };
+                if duration_s / dt_s > 1e8 {
+                    return Err(src.error(
+                        &sk.key("duration"),
+                        format!("{duration_s} s at dt = {dt_s} s is more than 1e8 steps"),
+                    ));
+                }
+                if output_every_s < dt_s * (1.0 - 1e-9) {
+                    return Err(src.error(
+                        &sk.key("output_every"),
+                        format!("must be at least dt = {dt_s} s, got {output_every_s}"),
+                    ));
+                }
+                Solve::Dynamic {
+                    dt_s,
+                    duration_s,
+                    output_every_s,
+                }
+            }
+        };
+        let tolerance = rs.tolerance.unwrap_or(1e-8);
+        if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 1.0) {
+            return Err(src.error(
+                &sk.key("tolerance"),
+                format!("must be a relative residual in (0, 1), got {tolerance}"),
+            ));
+        }
+        let max_iterations = match rs.max_iterations {
+            None => 100_000,
+            Some(0) => return Err(src.error(&sk.key("max_iterations"), "must be at least 1")),
+            Some(n) => n.min(100_000_000) as usize,
+        };
+        // The `fd` operator is not symmetric (its surface rows are the
+        // element rows, its interior rows central differences), and
+        // conjugate gradients need a symmetric one: `fd` relaxes with the
+        // plain network unless the file asks otherwise.
+        let method = match (rs.method, templates) {
+            (Some(raw::RawMethod::Cg), _) | (None, TemplateKind::Hex) => Method::Cg,
+            (Some(raw::RawMethod::Jacobi), _) | (None, TemplateKind::Fd) => Method::Jacobi,
+        };
+        let dynamic = matches!(solve, Solve::Dynamic { .. });
+
+        // Supports.
+        let mut fixed = Vec::new();
+        for (i, f) in raw.fixed.iter().enumerate() {
+            let key = KeyPath::item("fixed", i);
+            let region = region(&src, &key, f.bbox.as_ref(), f.sphere.as_ref())?;
+            let comps = components(&f.components);
+            if comps == Components::NONE {
+                return Err(src.error(&key.key("components"), "names no component"));
+            }
+            fixed.push(Placed {
+                item: Fixed {
+                    region,
+                    components: comps,
+                },
+                key,
+            });
+        }
+
+        // Loads.
+        let mut loads = Vec::new();
+        for (i, l) in raw.load.iter().enumerate() {
+            let key = KeyPath::item("load", i);
+            let region = region(&src, &key, l.bbox.as_ref(), l.sphere.as_ref())?;
+            let kind = match (l.force, l.traction) {
+                (Some(f), None) => {
+                    if !finite3(f) {
+                        return Err(src.error(&key.key("force"), "must be finite (N)"));
+                    }
+                    LoadKind::Force(f)
+                }
+                (None, Some(t)) => {
+                    if !finite3(t) {
+                        return Err(src.error(&key.key("traction"), "must be finite (Pa)"));
+                    }
+                    LoadKind::Traction(t)
+                }
+                (Some(_), Some(_)) => {
+                    return Err(src.error(&key, "give either `force` or `traction`, not both"));
+                }
+                (None, None) => {
+                    return Err(src.error(&key, "needs a `force` (N) or a `traction` (Pa)"));
+                }
+            };
+            let start_s = l.start.unwrap_or(0.0);
+            let end_s = l.end.unwrap_or(f64::INFINITY);
+            if !(start_s.is_finite() && start_s >= 0.0) {
+                return Err(src.error(
+                    &key.key("start"),
+                    format!("must be a time >= 0 s, got {start_s}"),
+                ));
+            }
+            if end_s.is_nan() || end_s < start_s {
+                return Err(src.error(
+                    &key.key("end"),
+                    format!("must be a time >= start ({start_s} s), got {end_s}"),
+                ));
+            }
+            loads.push(Placed {
+                item: Load {
+                    kind,
+                    region,
+                    start_s,
+                    end_s,
+                },
+                key,
+            });
+        }
+
+        // Driven nodes.
+        let mut displacements = Vec::new();
+        for (i, d) in raw.displacement.iter().enumerate() {
+            let key = KeyPath::item("displacement", i);
+            let region = region(&src, &key, d.bbox.as_ref(), d.sphere.as_ref())?;
+            if !finite3(d.value) {
+                return Err(src.error(&key.key("value"), "must be finite (m)"));
+            }
+            if let Some(v) = d.velocity {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(src.error(
+                        &key.key("velocity"),
+                        format!("must be a positive speed in m/s, got {v}"),
+                    ));
+                }
+            }
+            let start_s = d.start.unwrap_or(0.0);
+            if !(start_s.is_finite() && start_s >= 0.0) {
+                return Err(src.error(
+                    &key.key("start"),
+                    format!("must be a time >= 0 s, got {start_s}"),
+                ));
+            }
+            let comps = components(&d.components);
+            if comps == Components::NONE {
+                return Err(src.error(&key.key("components"), "names no component"));
+            }
+            displacements.push(Placed {
+                item: Displacement {
+                    value_m: d.value,
+                    velocity_m_s: d.velocity,
+                    start_s,
+                    components: comps,
+                    region,
+                },
+                key,
+            });
+        }
+
+        // Tool.
+        let tool = match &raw.tool {
+            None => None,
+            Some(t) => {
+                let key = KeyPath::root("tool");
+                Some(Placed {
+                    item: tool(&src, &base, &key, t, dynamic)?,
+                    key,
+                })
+            }
+        };
+
+        // Probes.
+        let mut probes: Vec<Placed<Probe>> = Vec::new();
+        for (i, p) in raw.probe.iter().enumerate() {
+            let key = KeyPath::item("probe", i);
+            let name = p.name.trim();
+            if name.is_empty() || name.contains([',', '"', '\n', '\r']) {
+                return Err(src.error(
+                    &key.key("name"),
+                    "must be a non-empty name without commas, quotes or line breaks",
+                ));
+            }
+            if probes.iter().any(|q| q.item.name == name) {
+                return Err(src.error(&key.key("name"), format!("probe `{name}` is defined twice")));
+            }
+            if !finite3(p.at) {
+                return Err(src.error(&key.key("at"), "must be a finite point (m)"));
+            }
+            probes.push(Placed {
+                item: Probe {
+                    name: name.to_string(),
+                    at: p.at,
+                },
+                key,
+            });
+        }
+
+        // Region materials.
+        let mut region_materials = Vec::new();
+        for (i, r) in raw.region_material.iter().enumerate() {
+            let key = KeyPath::item("region_material", i);
+            let shape = match (&r.mesh, r.bbox.is_some() || r.sphere.is_some()) {
+                (Some(_), true) => {
+                    return Err(src.error(&key, "give one of `box`, `sphere` or `mesh`"));
+                }
+                (Some(m), false) => {
+                    let units = r.units.clone().unwrap_or_else(|| "m".into());
+                    check_units(&src, &key.key("units"), &units)?;
+                    MaterialShape::Mesh(
+                        resolve_file(&src, &base, &key.key("mesh"), m, "mesh file")?,
+                        units,
+                    )
+                }
+                (None, _) => {
+                    if r.units.is_some() {
+                        return Err(src.error(&key.key("units"), "`units` applies to a `mesh`"));
+                    }
+                    MaterialShape::Region(region(&src, &key, r.bbox.as_ref(), r.sphere.as_ref())?)
+                }
+            };
+            let rm = raw::RawMaterial {
+                lambda: r.lambda,
+                mu: r.mu,
+                young: r.young,
+                poisson: r.poisson,
+                density: r.density,
+                viscosity: r.viscosity,
+            };
+            let m = self::material(&src, &key, &rm, Some(&material))?;
+            region_materials.push(Placed {
+                item: RegionMaterial { shape, material: m },
+                key,
+            });
+        }
+
+        // Sweep.
+        let sweep_velocities = match &raw.sweep {
+            None => None,
+            Some(s) => {
+                let key = KeyPath::root("sweep");
+                if s.velocity.is_empty() {
+                    return Err(src.error(&key.key("velocity"), "needs at least one velocity"));
+                }
+                if let Some(v) = s.velocity.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                    return Err(src.error(
+                        &key.key("velocity"),
+                        format!("velocities must be positive speeds in m/s, got {v}"),
+                    ));
+                }
+                if displacements.is_empty() {
+                    return Err(src.error(
+                        &key,
+                        "a velocity sweep needs at least one [[displacement]]",
+                    ));
+                }
+                if !dynamic {
+                    return Err(src.error(&key, "a velocity sweep needs [solve] kind = \"dynamic\""));
+                }
+                Some(s.velocity.clone())
+            }
+        };
+
+        Ok(Self {
+            source: src,
+            material,
+            domain,
+            spacing_m: h,
+            templates,
+            displacement_scale_m: raw.model.displacement_scale,
+            fixed,
+            loads,
+            displacements,
+            tool,
+            solve,
+            tolerance,
+            max_iterations,
+            method,
+            probes,
+            region_materials,
+            sweep_velocities,
+            vtk_frames: raw.output.vtk_frames.unwrap_or(true),
+        })
+    }
+
+    /// This scenario with every `[[displacement]]` moving at `v_m_s`.
+    pub fn with_velocity(&self, v_m_s: f64) -> Self {
+        let mut s = self.clone();
+        for d in &mut s.displacements {
+            d.item.velocity_m_s = Some(v_m_s);
+        }
+        s
+    }
+}
+
+/// serde pass: the raw types, with line and key path on failure.
+fn deserialize(src: &Source) -> Result<RawScenario, ScenarioError> {
+    let de = toml::Deserializer::parse(&src.text).map_err(|e| ScenarioError {
+        file: src.file.clone(),
+        line: e.span().map(|s| src.line_of(s.start)),
+        key: None,
+        message: format!("not valid TOML: {}", e.message().trim()),
+    })?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        let mut key = KeyPath::default();
+        for seg in e.path().iter() {
+            match seg {
+                serde_path_to_error::Segment::Seq { index } => key.0.push(Seg::Index(*index)),
+                serde_path_to_error::Segment::Map { key: k } => key.0.push(Seg::Key(k.clone())),
+                serde_path_to_error::Segment::Enum { variant } => {
+                    key.0.push(Seg::Key(variant.clone()))
+                }
+                serde_path_to_error::Segment::Unknown => {}
+            }
+        }
+        let line = inner
+            .span()
+            .map(|s| src.line_of(s.start))
+            .or_else(|| src.locate(&key));
+        ScenarioError {
+            file: src.file.clone(),
+            line,
+            key: (path != ".").then_some(path),
+            message: inner.message().trim().to_string(),
+        }
+    })
+}
+
+fn box_region(src: &Source, key: &KeyPath, b: &RawBox) -> Result<Region, ScenarioError> {
+    let r = Region::Box {
+        min: b.min,
+        max: b.max,
+    };
+    if !r.is_valid() {
+        return Err(src.error(
+            key,
+            format!(
+                "a box needs finite corners with min <= max, got min {:?} max {:?}",
+                b.min, b.max
+            ),
+        ));
+    }
+    Ok(r)
+}
+
+fn sphere_region(src: &Source, key: &KeyPath, s: &RawSphere) -> Result<Region, ScenarioError> {
+    let r = Region::Sphere {
+        center: s.center,
+        radius: s.radius,
+    };
+    if !r.is_valid() {
+        return Err(src.error(
+            key,
+            format!(
+                "a sphere needs a finite centre and a radius >= 0 m, got radius {}",
+                s.radius
+            ),
+        ));
+    }
+    Ok(r)
+}
+
+/// Exactly one of `box` and `sphere`.
+fn region(
+    src: &Source,
+    key: &KeyPath,
+    bbox: Option<&RawBox>,
+    sphere: Option<&RawSphere>,
+) -> Result<Region, ScenarioError> {
+    match (bbox, sphere) {
+        (Some(b), None) => box_region(src, &key.key("box"), b),
+        (None, Some(s)) => sphere_region(src, &key.key("sphere"), s),
+        (Some(_), Some(_)) => Err(src.error(key, "give either `box` or `sphere`, not both")),
+        (None, None) => Err(src.error(
+            key,
+            "needs a region: `box = { min, max }` or `sphere = { center, radius }`",
+        )),
+    }
+}
+
+/// A material from Lame or Young-Poisson keys; `base` gives the density
+/// and viscosity defaults of a region material.
+fn material(
+    src: &Source,
+    key: &KeyPath,
+    m: &raw::RawMaterial,
+    base: Option<&Material>,
+) -> Result<Material, ScenarioError> {
+    let density = m
+        .density
+        .unwrap_or(base.map_or(1000.0, |b| b.density_kg_m3));
+    let viscosity = m
+        .viscosity
+        .unwrap_or(base.map_or(0.0, |b| b.viscosity_pa_s));
+    let r = match (m.lambda, m.mu, m.young, m.poisson) {
+        (Some(l), Some(mu), None, None) => Material::from_lame(l, mu, density, viscosity),
+        (None, None, Some(e), Some(nu)) => Material::from_young_poisson(e, nu, density, viscosity),
+        _ => {
+            return Err(src.error(
+                key,
+                "invalid material: give either `lambda` and `mu` (Pa) or `young` (Pa) and `poisson`",
+            ));
+        }
+    };
+    r.map_err(|e| src.error(key, format!("invalid material: {e}")))
+}
+
+fn check_units(src: &Source, key: &KeyPath, u: &str) -> Result<(), ScenarioError> {
+    if matches!(u, "m" | "cm" | "mm") {
+        Ok(())
+    } else {
+        Err(src.error(key, format!("unknown unit `{u}`, expected \"m\", \"cm\" or \"mm\"")))
+    }
+}
+
+/// A file name relative to the scenario's folder, which must exist.
+fn resolve_file(
+    src: &Source,
+    base: &Path,
+    key: &KeyPath,
+    name: &str,
+    what: &str,
+) -> Result<PathBuf, ScenarioError> {
+    let p = Path::new(name);
+    let path = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.join(p)
+    };
+    if !path.is_file() {
+        return Err(src.error(
+            key,
+            format!("{what} `{name}` not found (looked for {})", path.display()),
+        ));
+    }
+    Ok(path)
+}
+
+fn tool(
+    src: &Source,
+    base: &Path,
+    key: &KeyPath,
+    t: &raw::RawTool,
+    dynamic: bool,
+) -> Result<Tool, ScenarioError> {
+    if !dynamic {
+        return Err(src.error(key, "a [tool] needs [solve] kind = \"dynamic\""));
+    }
+    if !(t.radius.is_finite() && t.radius > 0.0) {
+        return Err(src.error(
+            &key.key("radius"),
+            format!("must be a positive length in metres, got {}", t.radius),
+        ));
+    }
+    let path = match (&t.path, &t.path_file) {
+        (Some(_), Some(_)) => {
+            return Err(src.error(key, "give either `path` or `path_file`, not both"));
+        }
+        (None, None) => return Err(src.error(key, "needs a `path` or a `path_file`")),
+        (Some(p), None) => p.clone(),
+        (None, Some(f)) => {
+            let fk = key.key("path_file");
+            let file = resolve_file(src, base, &fk, f, "path file")?;
+            read_path_csv(&file).map_err(|m| src.error(&fk, m))?
+        }
+    };
+    let pk = key.key(if t.path.is_some() { "path" } else { "path_file" });
+    if path.is_empty() {
+        return Err(src.error(&pk, "needs at least one [t, x, y, z] keyframe"));
+    }
+    if path.iter().any(|k| !k.iter().all(|x| x.is_finite())) {
+        return Err(src.error(&pk, "keyframes must be finite numbers"));
+    }
+    if path.windows(2).any(|w| w[1][0] < w[0][0]) {
+        return Err(src.error(&pk, "keyframe times must not decrease"));
+    }
+    let device = t.device.clone().unwrap_or_else(|| "falcon".into());
+    if !matches!(device.as_str(), "falcon" | "touch" | "none") {
+        return Err(src.error(
+            &key.key("device"),
+            format!("unknown device `{device}`, expected \"falcon\", \"touch\" or \"none\""),
+        ));
+    }
+    Ok(Tool {
+        radius_m: t.radius,
+        path,
+        device,
+    })
+}
+
+/// Reads `t,x,y,z` rows (an optional header line; `#` comments).
+fn read_path_csv(file: &Path) -> Result<Vec<[f64; 4]>, String> {
+    let text = std::fs::read_to_string(file).map_err(|e| format!("cannot read {}: {e}", file.display()))?;
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        let cols: Vec<&str> = l.split(',').map(str::trim).collect();
+        let nums: Result<Vec<f64>, _> = cols.iter().map(|c| c.parse::<f64>()).collect();
+        match nums {
+            Ok(v) if v.len() == 4 => out.push([v[0], v[1], v[2], v[3]]),
+            Err(_) if out.is_empty() && n == 0 => continue, // a header
+            _ => {
+                return Err(format!(
+                    "{}:{}: expected four numbers t,x,y,z",
+                    file.display(),
+                    n + 1
+                ));
+            }
+        }
+    }
+    Ok(out)
+}
