@@ -56,8 +56,8 @@ pub enum MeshError {
         element: &'static str,
         /// 0-based element index.
         index: usize,
-        /// The vertex index it used (0-based).
-        vertex: u64,
+        /// The vertex index it used (0-based; negative as written).
+        vertex: i64,
         /// Number of vertices.
         count: usize,
     },

@@ -125,7 +125,7 @@ impl TriMesh {
                 return Err(MeshError::IndexOutOfRange {
                     element: "triangle",
                     index,
-                    vertex: v as u64,
+                    vertex: v as i64,
                     count: n,
                 });
             }
@@ -330,7 +330,7 @@ impl TetMesh {
                 return Err(MeshError::IndexOutOfRange {
                     element: "tetrahedron",
                     index,
-                    vertex: v as u64,
+                    vertex: v as i64,
                     count: n,
                 });
             }

@@ -135,7 +135,11 @@ impl<'a> Cursor<'a> {
             let l = self
                 .line()
                 .ok_or_else(|| self.err(format!("file ends where {what} was expected")))?;
-            let s = std::str::from_utf8(l).map_err(|_| self.err(format!("{what} is not text")))?;
+            let s = std::str::from_utf8(l).map_err(|_| {
+                self.err(format!(
+                    "expected {what}, found bytes that are not text (is this the right format?)"
+                ))
+            })?;
             let s = s.trim();
             if !s.is_empty() {
                 return Ok(s);

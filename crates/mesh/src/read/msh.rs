@@ -265,16 +265,16 @@ fn read_v1(c: &mut Cursor) -> Result<Mesh, MeshError> {
     for k in 0..m {
         let what = format!("element {} of {m}", k + 1);
         let _id: u64 = c.parse(&what)?;
-        let ty: i64 = c.parse("an element type")?;
-        let _phys: i64 = c.parse("a physical region")?;
-        let _elem: i64 = c.parse("an elementary region")?;
-        let nn: u64 = c.parse("a node count")?;
+        let ty: i64 = c.parse(&format!("the type of {what}"))?;
+        let _phys: i64 = c.parse(&format!("the physical region of {what}"))?;
+        let _elem: i64 = c.parse(&format!("the elementary region of {what}"))?;
+        let nn: u64 = c.parse(&format!("the node count of {what}"))?;
         if nn > 1000 {
-            return Err(c.err(format!("element with {nn} nodes")));
+            return Err(c.err(format!("{what} has {nn} nodes")));
         }
         nodes.clear();
         for _ in 0..nn {
-            nodes.push(c.parse::<u64>("a node number")?);
+            nodes.push(c.parse::<u64>(&format!("a node of {what}"))?);
         }
         acc.element(c, ty, &nodes)?;
     }

@@ -144,7 +144,7 @@ fn to_u32(
         return Err(MeshError::IndexOutOfRange {
             element,
             index,
-            vertex: v.max(0) as u64,
+            vertex: v,
             count: npoints,
         });
     }
@@ -221,7 +221,10 @@ pub fn read_vtk(data: &[u8]) -> Result<Mesh, MeshError> {
             }
             "POINT_DATA" | "CELL_DATA" | "FIELD" => break,
             other => {
-                return Err(c.err(format!("unexpected keyword `{}`", clip(other))));
+                return Err(c.err(format!(
+                    "unexpected keyword `{}` (a truncated file, or a section this reader does not know)",
+                    clip(other)
+                )));
             }
         }
     }
