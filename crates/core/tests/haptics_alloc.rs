@@ -48,7 +48,11 @@ fn ticks_allocate_nothing() {
     let top = 0.03 + scene.contact_radius_m();
     let path = |i: usize| {
         let t = i as f64 * 1e-3;
-        [0.03 + 0.005 * (20.0 * t).sin(), 0.03, top + 0.004 - 0.01 * (12.0 * t).sin().abs()]
+        [
+            0.03 + 0.005 * (20.0 * t).sin(),
+            0.03,
+            top + 0.004 - 0.01 * (12.0 * t).sin().abs(),
+        ]
     };
     // Warm up: first contact, first release, the solver's first steps.
     for i in 0..400 {

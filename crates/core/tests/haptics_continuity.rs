@@ -6,9 +6,9 @@
 
 mod haptics_common;
 
-use haptics_common::{dome, len, path_z};
 use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, SceneConfig};
+use haptics_common::{dome, len, path_z};
 
 #[test]
 fn press_and_release_at_5_cm_per_s_is_continuous() {
@@ -32,7 +32,10 @@ fn press_and_release_at_5_cm_per_s_is_continuous() {
         (t_in + 0.1, z_touch - depth),
         (2.0 * t_in + 0.1, z0),
     ];
-    let bound = scene.config().pipeline.max_step_n(&scene.config().device, dt);
+    let bound = scene
+        .config()
+        .pipeline
+        .max_step_n(&scene.config().device, dt);
     let ticks = ((2.0 * t_in + 0.2) / dt).round() as usize;
     let mut last = [0.0; 3];
     let mut max_jump: f64 = 0.0;
@@ -41,6 +44,8 @@ fn press_and_release_at_5_cm_per_s_is_continuous() {
     let mut first_contact = None;
     let mut last_contact = None;
     let mut peak: f64 = 0.0;
+    let mut jump_at = 0;
+    let mut release_step = 0.0;
     for i in 0..ticks {
         let t = (i + 1) as f64 * dt;
         let z = path_z(&keys, t);
@@ -56,10 +61,19 @@ fn press_and_release_at_5_cm_per_s_is_continuous() {
             assert_eq!(out.force_n, [0.0; 3]);
         }
         let jump = len(std::array::from_fn(|a| out.force_n[a] - last[a]));
-        max_jump = max_jump.max(jump);
+        if jump > max_jump {
+            max_jump = jump;
+            jump_at = i;
+        }
+        if !out.contact && last != [0.0; 3] {
+            release_step = jump;
+        }
         let raw_jump = len(std::array::from_fn(|a| out.raw_force_n[a] - last_raw[a]));
         max_raw_jump = max_raw_jump.max(raw_jump);
-        assert!(jump <= bound + 1e-12, "tick {i} (t = {t:.3} s): jump {jump} N > {bound} N");
+        assert!(
+            jump <= bound + 1e-12,
+            "tick {i} (t = {t:.3} s): jump {jump} N > {bound} N"
+        );
         peak = peak.max(len(out.force_n));
         last = out.force_n;
         last_raw = out.raw_force_n;
@@ -67,7 +81,9 @@ fn press_and_release_at_5_cm_per_s_is_continuous() {
     let (first, lastc) = (first_contact.unwrap(), last_contact.unwrap());
     println!(
         "contact ticks {first}..{lastc} of {ticks}; peak {peak:.4} N; largest rendered jump {max_jump:.2e} N per tick \
-         (bound {bound} N); largest raw jump {max_raw_jump:.2e} N"
+         at tick {jump_at} (bound {bound} N; the press stops at tick {}); largest raw jump {max_raw_jump:.2e} N; \
+         step to zero at release {release_step:.2e} N",
+        (t_in / dt).round()
     );
     assert!(peak > 0.05, "the press should be felt: peak {peak} N");
     assert!(lastc < ticks - 10, "the tool must have left the tissue");

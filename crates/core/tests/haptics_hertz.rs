@@ -44,36 +44,41 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
     cfg.node_radius_m = Some(0.0);
     cfg.mode = StepMode::QuasiStatic;
     cfg.solve = SolveOptions {
-        tolerance: 1e-7,
+        tolerance: 1e-5,
         max_iterations: 5000,
         method: Method::Cg,
     };
     let mut scene = HapticScene::new(cnn, cfg).unwrap();
     let e_star = E / (1.0 - NU * NU);
     let mut out = Vec::new();
-    let mut d = 0.0;
-    let d_max = ratios.iter().cloned().fold(0.0, f64::max) * r;
-    let increments = 4 * cells_per_radius;
-    let step = d_max / increments as f64;
-    let mut next = 0;
-    for _ in 0..increments {
-        d += step;
+    // Depth increments of R / 20 (0.4 h at R = 8 h), the ratios among them.
+    let increments = (ratios.iter().cloned().fold(0.0, f64::max) * 20.0).round() as usize;
+    let (mut solves, mut iterations) = (0, 0);
+    for k in 1..=increments {
+        let d = k as f64 * r / 20.0;
         let center = [0.0, 0.0, top + r - d];
         let mut force = 0.0;
-        for _ in 0..50 {
+        // Iterate the active set at this depth until no cell is engaged
+        // or released.
+        for _ in 0..30 {
             let t = scene.tick(center, 1e-3);
             assert!(t.fault.is_none(), "{t:?}");
+            solves += 1;
+            iterations += t.solve.iterations;
             force = 4.0 * t.raw_force_n[2];
             if t.engaged == 0 && t.released == 0 {
                 break;
             }
         }
-        while next < ratios.len() && d >= ratios[next] * r - 1e-12 {
+        if ratios.iter().any(|&q| (q * 20.0 - k as f64).abs() < 1e-9) {
             let hertz = 4.0 / 3.0 * e_star * r.sqrt() * d.powf(1.5);
             out.push((d / r, force, (force - hertz) / hertz));
-            next += 1;
         }
     }
+    println!(
+        "R = {cells_per_radius} h: {} cells, {solves} solves, {iterations} CG iterations",
+        scene.cnn().cell_count()
+    );
     for &(ratio, f, err) in &out {
         println!(
             "R = {cells_per_radius} h: d/R = {ratio:.2}: F = {f:.4e} N, Hertz {:.4e} N, error {:+.1}%",
@@ -82,6 +87,14 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
         );
     }
     out
+}
+
+#[test]
+#[ignore = "about a minute: R = 12 h on 50,000 cells; run with --ignored for the report"]
+fn hertz_indentation_finer() {
+    for &(ratio, _, err) in &indent(12, &[0.1, 0.2, 0.3]) {
+        assert!(err.abs() < 0.2, "R = 12h, d/R = {ratio}: error {err}");
+    }
 }
 
 #[test]

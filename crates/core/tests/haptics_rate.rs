@@ -10,9 +10,9 @@
 
 mod haptics_common;
 
-use haptics_common::{dome, path_z};
 use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, SceneConfig};
+use haptics_common::{dome, path_z};
 
 struct Press {
     /// Largest force during the press (N).
@@ -34,7 +34,11 @@ fn press(eta: f64, speed: f64) -> Press {
     let z0 = z_touch + 0.001;
     let t_in = (z0 - (z_touch - depth)) / speed;
     let hold = 0.25;
-    let keys = [(0.0, z0), (t_in, z_touch - depth), (t_in + hold, z_touch - depth)];
+    let keys = [
+        (0.0, z0),
+        (t_in, z_touch - depth),
+        (t_in + hold, z_touch - depth),
+    ];
     let dt = 1e-3;
     let ticks = ((t_in + hold) / dt).round() as usize;
     let (mut peak, mut sum, mut count) = (0.0f64, 0.0, 0);

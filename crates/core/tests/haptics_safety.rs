@@ -4,11 +4,11 @@
 
 mod haptics_common;
 
-use haptics_common::len;
 use hapticell_core::haptics::{
     CouplingConfig, DeviceSpec, Fault, HapticScene, InjectedFault, SceneConfig, StepMode,
 };
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, NodeId, Region};
+use haptics_common::len;
 use proptest::prelude::*;
 
 fn block(mat: Material, h: f64) -> Cnn<f32> {
@@ -118,7 +118,10 @@ fn nan_anywhere_gives_zero_force_on_that_tick() {
         // Latched until reset.
         let out = scene.tick(pos, 1e-3);
         assert_eq!(out.force_n, [0.0; 3]);
-        assert!(matches!(out.fault, Some(Fault::NonFiniteState | Fault::NonFiniteForce)));
+        assert!(matches!(
+            out.fault,
+            Some(Fault::NonFiniteState | Fault::NonFiniteForce)
+        ));
         if matches!(fault, InjectedFault::NanLoad(_)) {
             scene.cnn_mut().set_force(node, [0.0; 3]);
         }
@@ -141,9 +144,15 @@ fn bad_input_gives_zero_force_without_latching() {
         scene.tick(pos, 1e-3);
     }
     let out = scene.tick([f64::NAN, 0.0, 0.0], 1e-3);
-    assert_eq!((out.force_n, out.fault), ([0.0; 3], Some(Fault::NonFiniteInput)));
+    assert_eq!(
+        (out.force_n, out.fault),
+        ([0.0; 3], Some(Fault::NonFiniteInput))
+    );
     let out = scene.tick(pos, 0.0);
-    assert_eq!((out.force_n, out.fault), ([0.0; 3], Some(Fault::NonFiniteInput)));
+    assert_eq!(
+        (out.force_n, out.fault),
+        ([0.0; 3], Some(Fault::NonFiniteInput))
+    );
     let out = scene.tick(pos, 1e-3);
     assert!(out.fault.is_none() && len(out.force_n) > 0.0);
 }

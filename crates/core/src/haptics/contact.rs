@@ -213,8 +213,8 @@ impl ContactSet {
                 out.released += 1;
                 continue;
             }
-            for a in 0..3 {
-                out.force_n[a] -= r[a];
+            for (f, ra) in out.force_n.iter_mut().zip(r) {
+                *f -= ra;
             }
             let um = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
             if um > out.indentation_m || um.is_nan() {

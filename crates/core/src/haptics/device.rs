@@ -122,11 +122,19 @@ mod tests {
     fn presets() {
         let f = DeviceSpec::falcon();
         assert_eq!(
-            (f.max_force_n, f.max_stiffness_n_per_m, f.max_damping_n_s_per_m, f.workspace_radius_m),
+            (
+                f.max_force_n,
+                f.max_stiffness_n_per_m,
+                f.max_damping_n_s_per_m,
+                f.workspace_radius_m
+            ),
             (8.0, 3000.0, 20.0, 0.04)
         );
         let t = DeviceSpec::preset("Touch").unwrap();
-        assert_eq!((t.max_force_n, t.max_stiffness_n_per_m, t.workspace_radius_m), (3.3, 400.0, 0.075));
+        assert_eq!(
+            (t.max_force_n, t.max_stiffness_n_per_m, t.workspace_radius_m),
+            (3.3, 400.0, 0.075)
+        );
         for n in DeviceSpec::PRESET_NAMES {
             assert!(DeviceSpec::preset(n).unwrap().validate().is_ok());
         }

@@ -125,10 +125,8 @@ impl PipelineConfig {
                 return Err("coupling.damping_n_s_per_m");
             }
         }
-        if let Some(r) = self.max_force_rate_n_per_s {
-            if !pos(r) {
-                return Err("max_force_rate_n_per_s");
-            }
+        if self.max_force_rate_n_per_s.is_some_and(|r| !pos(r)) {
+            return Err("max_force_rate_n_per_s");
         }
         if !(self.ramp_in_s.is_finite() && self.ramp_in_s >= 0.0) {
             return Err("ramp_in_s");
@@ -302,7 +300,7 @@ pub fn clamp_len(v: [f64; 3], max: f64) -> [f64; 3] {
     if len <= max {
         return v;
     }
-    if !(max > 0.0) || !len.is_finite() {
+    if max.is_nan() || max <= 0.0 || !len.is_finite() {
         return [0.0; 3];
     }
     let mut k = max / len;
@@ -419,6 +417,9 @@ mod tests {
         }
         let k = cp.stiffness_n_per_m;
         let want = -kw * k / (kw + k) * xd;
-        assert!((out[0] - want).abs() < 1e-6 * want.abs(), "{out:?} vs {want}");
+        assert!(
+            (out[0] - want).abs() < 1e-6 * want.abs(),
+            "{out:?} vs {want}"
+        );
     }
 }

@@ -57,7 +57,11 @@ impl SessionMetrics {
         fault: bool,
         dt_s: f64,
     ) {
-        let dt = if dt_s.is_finite() && dt_s > 0.0 { dt_s } else { 0.0 };
+        let dt = if dt_s.is_finite() && dt_s > 0.0 {
+            dt_s
+        } else {
+            0.0
+        };
         self.ticks += 1;
         self.time_s += dt;
         let f = len(force_n);

@@ -520,14 +520,8 @@ impl<T: Real> HapticScene<T> {
         out.force_n = [0.0; 3];
         out.stages = Stages::default();
         out.fault = Some(fault);
-        self.metrics.record(
-            [0.0; 3],
-            [0.0; 3],
-            false,
-            0.0,
-            true,
-            dt_s,
-        );
+        self.metrics
+            .record([0.0; 3], [0.0; 3], false, 0.0, true, dt_s);
         if fault.latches() {
             if self.config.reset_on_fault {
                 self.reset();

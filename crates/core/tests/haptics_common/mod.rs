@@ -12,7 +12,11 @@ pub fn dome<T: Real>(a: f64, b: f64, c: f64, h: f64, mat: Material) -> (Cnn<T>, 
         (2.0 * b / h).ceil() as usize,
         (c / h).ceil() as usize,
     ];
-    let origin = [-(cubes[0] as f64) * h / 2.0, -(cubes[1] as f64) * h / 2.0, 0.0];
+    let origin = [
+        -(cubes[0] as f64) * h / 2.0,
+        -(cubes[1] as f64) * h / 2.0,
+        0.0,
+    ];
     let n = cubes[0] * cubes[1] * cubes[2];
     let mut active = vec![false; n];
     for k in 0..cubes[2] {
