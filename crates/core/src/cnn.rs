@@ -146,6 +146,12 @@ pub(crate) struct Work<T> {
     pub z: Field3<T>,
     pub p: Field3<T>,
     pub q: Field3<T>,
+    /// BiCGStab only (non-symmetric `fd` operators); empty otherwise.
+    pub rhat: Field3<T>,
+    /// BiCGStab only.
+    pub v: Field3<T>,
+    /// BiCGStab only.
+    pub y: Field3<T>,
 }
 
 /// The cellular neural network of a grid: templates, state, constraints
@@ -176,6 +182,8 @@ pub struct Cnn<T: Real> {
     pub(crate) time_s: f64,
     pub(crate) steps: u64,
     pub(crate) omega: Option<f64>,
+    /// Whether the next dynamic step starts the history afresh (BDF1).
+    pub(crate) restart: bool,
 }
 
 impl<T: Real> Cnn<T> {
@@ -197,6 +205,7 @@ impl<T: Real> Cnn<T> {
         if !(scale.is_finite() && scale > 0.0) {
             return Err(CnnError::Scale(scale));
         }
+        let fd = params.templates == TemplateKind::Fd;
         let mut cnn = Self {
             grid,
             lattice,
@@ -224,11 +233,15 @@ impl<T: Real> Cnn<T> {
                 z: Field3::zeros(n),
                 p: Field3::zeros(n),
                 q: Field3::zeros(n),
+                rhat: Field3::zeros(if fd { n } else { 0 }),
+                v: Field3::zeros(if fd { n } else { 0 }),
+                y: Field3::zeros(if fd { n } else { 0 }),
             },
             scale: T::of(scale),
             time_s: 0.0,
             steps: 0,
             omega: None,
+            restart: true,
             templates,
         };
         cnn.load_tables();
@@ -541,6 +554,17 @@ impl<T: Real> Cnn<T> {
         self.state.ubar.fill_zero();
         self.time_s = 0.0;
         self.steps = 0;
+        self.restart = true;
+    }
+
+    /// Makes the next [`Cnn::step`] a backward Euler step that needs no
+    /// history (BDF2 resumes after it). Call it after a discontinuous
+    /// change of the loads (a step load, a release) when the transient
+    /// matters; without it the first BDF2 step after the jump is about as
+    /// accurate as a backward Euler step of `2 dt / 3` (3% of the final
+    /// creep strain at `dt = tau / 10`, see `docs/validation.md`).
+    pub fn restart_history(&mut self) {
+        self.restart = true;
     }
 
     /// Elastic strain energy `u^T K u / 2` plus kinetic energy

@@ -56,3 +56,71 @@ impl<T: Real> Field3<T> {
         self.c.iter().all(|c| c.iter().all(|x| x.is_finite()))
     }
 }
+
+/// A mutable view of a contiguous range of a [`Field3`]'s nodes: padded node
+/// `p` of the range is at `c[a][p - base]`.
+///
+/// Cells are listed in increasing padded index, so a contiguous run of cells
+/// writes a contiguous range of nodes: [`FieldSliceMut::split_at`] hands
+/// disjoint ranges to different workers without `unsafe`.
+///
+/// ```
+/// use hapticell_core::Field3;
+/// let mut f = Field3::<f64>::zeros(10);
+/// let (mut lo, mut hi) = f.slice_mut().split_at(4);
+/// lo.c[0][3] = 1.0; // node 3
+/// hi.c[0][0] = 2.0; // node 4
+/// assert_eq!((lo.base, hi.base), (0, 4));
+/// assert_eq!(f.c[0][3..5], [1.0, 2.0]);
+/// ```
+#[derive(Debug)]
+pub struct FieldSliceMut<'a, T> {
+    /// The components of the range: `c[0]` is x, `c[1]` is y, `c[2]` is z.
+    pub c: [&'a mut [T]; 3],
+    /// Padded index of the range's first node.
+    pub base: usize,
+}
+
+impl<'a, T> FieldSliceMut<'a, T> {
+    /// Splits at padded node `at` (absolute, `base <= at <= base + len`):
+    /// the first part holds the nodes before `at`, the second the rest.
+    pub fn split_at(self, at: usize) -> (FieldSliceMut<'a, T>, FieldSliceMut<'a, T>) {
+        let base = self.base;
+        let k = at - base;
+        let [x, y, z] = self.c;
+        let (x0, x1) = x.split_at_mut(k);
+        let (y0, y1) = y.split_at_mut(k);
+        let (z0, z1) = z.split_at_mut(k);
+        (
+            FieldSliceMut {
+                c: [x0, y0, z0],
+                base,
+            },
+            FieldSliceMut {
+                c: [x1, y1, z1],
+                base: at,
+            },
+        )
+    }
+
+    /// Number of nodes in the range.
+    pub fn len(&self) -> usize {
+        self.c[0].len()
+    }
+
+    /// Whether the range is empty.
+    pub fn is_empty(&self) -> bool {
+        self.c[0].is_empty()
+    }
+}
+
+impl<T> Field3<T> {
+    /// The whole field as a mutable range view (base 0).
+    pub fn slice_mut(&mut self) -> FieldSliceMut<'_, T> {
+        let [x, y, z] = &mut self.c;
+        FieldSliceMut {
+            c: [x.as_mut_slice(), y.as_mut_slice(), z.as_mut_slice()],
+            base: 0,
+        }
+    }
+}

@@ -5,7 +5,7 @@
 //! `o` at `9 o`, row-major. All kernels touch only the listed cells; padding
 //! and non-cell nodes read as zero and are never written.
 
-use crate::field::Field3;
+use crate::field::{Field3, FieldSliceMut};
 use crate::real::Real;
 use crate::template::NEIGHBOURS;
 
@@ -153,4 +153,82 @@ pub fn xpby<T: Real>(cells: &[u32], z: &Field3<T>, beta: T, p: &mut Field3<T>) {
             p.c[a][q] = z.c[a][q] + beta * p.c[a][q];
         }
     }
+}
+
+/// Everything one plain CNN sweep reads besides the state: the operator
+/// (its `cells` are the cells to update), the cell-update preconditioner,
+/// the constraint masks, the bias, the damping `omega` and the saturation
+/// scale `s` (m). Get the static one from [`crate::Cnn::static_sweep`].
+#[derive(Clone, Copy)]
+pub struct Sweep<'a, T> {
+    /// Operator; its `cells` are the cells this sweep updates.
+    pub op: Operator<'a, T>,
+    /// Inverse centre block per template.
+    pub block_inv: &'a [[T; 9]],
+    /// Inverse scalar diagonal per template (partly fixed cells).
+    pub diag_inv: &'a [[T; 3]],
+    /// Constraint mask per padded node.
+    pub fixed: &'a [Mask],
+    /// Right-hand side (N) per padded node.
+    pub bias: &'a Field3<T>,
+    /// Pseudo-time step of the cell equation.
+    pub omega: T,
+    /// Output saturation: `|u| <= scale` per component (m).
+    pub scale: T,
+}
+
+impl<'a, T: Copy> Sweep<'a, T> {
+    /// The same sweep restricted to `cells` (a contiguous run of the full
+    /// cell list, e.g. one worker's half).
+    pub fn with_cells(&self, cells: &'a [u32]) -> Self {
+        Self {
+            op: Operator { cells, ..self.op },
+            ..*self
+        }
+    }
+}
+
+/// One synchronous CNN sweep over the cells of `s.op`: the residual
+/// `r = b - K u` and the cell update with output saturation,
+/// `out_p = sat(u_p + omega D_p^-1 r_p)`, written to `out` (which must
+/// cover the padded range of those cells). Reads `u` only, so disjoint
+/// ranges can run concurrently into disjoint parts of `out` (double
+/// buffering). Fixed components are copied from `u`. Returns `||r||^2`
+/// over these cells, in f64.
+///
+/// # Panics
+/// If `out` does not cover a listed cell.
+pub fn sweep_range<T: Real>(s: &Sweep<'_, T>, u: &Field3<T>, out: FieldSliceMut<'_, T>) -> f64 {
+    let FieldSliceMut {
+        c: [ox, oy, oz],
+        base,
+    } = out;
+    let mut rr = 0.0;
+    for &p in s.op.cells {
+        let p = p as usize;
+        let v = apply_at(&s.op, u, p);
+        let m = s.fixed[p];
+        let t = s.op.tpl[p] as usize;
+        let mut r = [T::zero(); 3];
+        for a in 0..3 {
+            if m & (1 << a) == 0 {
+                r[a] = s.bias.c[a][p] - v[a];
+                rr += r[a].to_f64x() * r[a].to_f64x();
+            }
+        }
+        let z = if m == 0 {
+            let bi = &s.block_inv[t];
+            std::array::from_fn(|a| bi[3 * a] * r[0] + bi[3 * a + 1] * r[1] + bi[3 * a + 2] * r[2])
+        } else {
+            let d = &s.diag_inv[t];
+            [d[0] * r[0], d[1] * r[1], d[2] * r[2]]
+        };
+        let q = p - base;
+        let out = [&mut ox[q], &mut oy[q], &mut oz[q]];
+        for (a, o) in out.into_iter().enumerate() {
+            let x = u.c[a][p] + s.omega * z[a];
+            *o = x.max(-s.scale).min(s.scale);
+        }
+    }
+    rr
 }

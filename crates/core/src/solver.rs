@@ -30,6 +30,7 @@
 use crate::cnn::Cnn;
 use crate::kernel::{self, Operator};
 use crate::real::Real;
+use crate::template::TemplateKind;
 
 /// The relaxation scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -76,6 +77,23 @@ pub struct SolveReport {
     pub saturated: usize,
 }
 
+/// The right-hand-side norm (N) below which a solve flushes the free
+/// components to zero: `min_positive / epsilon^2` of `T` (about 8e-25 N in
+/// f32, 5e-277 N in f64), so that a residual resolved to the working
+/// precision is still a normal number. A decaying state (a released organ
+/// returning to rest) would otherwise reach the subnormal range, where the
+/// relative residual cannot be resolved and arithmetic is two orders of
+/// magnitude slower.
+pub fn flush_floor<T: Real>() -> f64 {
+    let eps = T::epsilon().to_f64x();
+    T::min_positive_value().to_f64x() / (eps * eps)
+}
+
+/// How many times conjugate gradients restarts from the true residual when
+/// the recursive one has drifted (f32) and the true one misses the
+/// tolerance.
+pub const MAX_CG_RESTARTS: usize = 3;
+
 impl<T: Real> Cnn<T> {
     /// Solves the quasi-static equilibrium `K u = f` with the current
     /// constraints and forces, warm-started from the current displacement.
@@ -88,21 +106,41 @@ impl<T: Real> Cnn<T> {
 
     /// Advances the dynamic system by `dt` (s) with BDF2; forces and
     /// prescribed values are those at the end of the step.
+    ///
+    /// The first step after [`Cnn::new`], [`Cnn::reset`] or
+    /// [`Cnn::restart_history`] is a backward Euler (BDF1) step, which needs
+    /// no history: BDF2 assumes the solution is smooth across the last two
+    /// levels, and a step load breaks that (started from rest with BDF2, the
+    /// first step of a creep test is 3% off at `dt = tau / 10`, BE is 0.4%).
+    ///
+    /// Each step is relaxed warm-started from an extrapolation of the last
+    /// levels, `u_n + dt (3 v_n - v_(n-1)) / 2`, at the free components.
     pub fn step(&mut self, dt: f64, opts: &SolveOptions) -> SolveReport {
-        let cv = 1.5 / dt;
-        let cm = 2.25 / (dt * dt);
+        let bdf1 = self.restart;
+        self.restart = false;
+        let (cv, cm) = if bdf1 {
+            (1.0 / dt, 1.0 / (dt * dt))
+        } else {
+            (1.5 / dt, 2.25 / (dt * dt))
+        };
         self.set_coefficients(cv, cm);
         let (tcv, tcm) = (T::of(cv), T::of(cm));
         let third = T::of(1.0 / 3.0);
         let four = T::of(4.0);
+        let (tdt, half, three) = (T::of(dt), T::of(0.5), T::of(3.0));
         // ubar into state.ubar, vbar into work.p; then B * inputs + F into bias.
         {
             let st = &mut self.state;
             for &p in &self.lattice.cells {
                 let p = p as usize;
                 for a in 0..3 {
-                    st.ubar.c[a][p] = (four * st.u.c[a][p] - st.u_prev.c[a][p]) * third;
-                    self.work.p.c[a][p] = (four * st.v.c[a][p] - st.v_prev.c[a][p]) * third;
+                    if bdf1 {
+                        st.ubar.c[a][p] = st.u.c[a][p];
+                        self.work.p.c[a][p] = st.v.c[a][p];
+                    } else {
+                        st.ubar.c[a][p] = (four * st.u.c[a][p] - st.u_prev.c[a][p]) * third;
+                        self.work.p.c[a][p] = (four * st.v.c[a][p] - st.v_prev.c[a][p]) * third;
+                    }
                 }
             }
         }
@@ -122,8 +160,21 @@ impl<T: Real> Cnn<T> {
                     + m * (tcm * self.state.ubar.c[a][p] + tcv * self.work.p.c[a][p]);
             }
         }
-        // Shift the history: u_prev <- u_n, v_prev <- v_n.
+        // Shift the history: u_prev <- u_n, v_prev <- v_n; warm start from
+        // the extrapolation (the previous velocity is the current one after
+        // a restart).
         self.state.u_prev.copy_from(&self.state.u);
+        {
+            let st = &mut self.state;
+            for &p in &self.lattice.cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    let (v, vp) = (st.v.c[a][p], st.v_prev.c[a][p]);
+                    let slope = if bdf1 { v } else { half * (three * v - vp) };
+                    st.u.c[a][p] += tdt * slope;
+                }
+            }
+        }
         self.state.v_prev.copy_from(&self.state.v);
         self.apply_targets();
         let report = self.relax(opts);
@@ -139,9 +190,36 @@ impl<T: Real> Cnn<T> {
         report
     }
 
+    /// Prepares the static problem (current forces and constraints, like
+    /// [`Cnn::solve_static`]) and returns its plain CNN sweep, for
+    /// benchmarks and for drivers that split the cells between workers
+    /// (see [`kernel::sweep_range`]). The state is not touched: the caller
+    /// owns the two buffers it sweeps between (padded lattice size,
+    /// [`crate::lattice::Lattice::len`]); prescribed values must be in them.
+    pub fn static_sweep(&mut self) -> kernel::Sweep<'_, T> {
+        self.set_coefficients(0.0, 0.0);
+        self.bias.copy_from(&self.force);
+        let omega = T::of(self.jacobi_omega());
+        kernel::Sweep {
+            op: Operator {
+                table: &self.effective,
+                tpl: &self.tpl,
+                offsets: &self.lattice.offsets,
+                cells: &self.lattice.cells,
+            },
+            block_inv: &self.block_inv,
+            diag_inv: &self.diag_inv,
+            fixed: &self.fixed,
+            bias: &self.bias,
+            omega,
+            scale: self.scale,
+        }
+    }
+
     /// Relaxes the network on the current bias and constraints.
     fn relax(&mut self, opts: &SolveOptions) -> SolveReport {
         match opts.method {
+            Method::Cg if self.templates.kind == TemplateKind::Fd => self.relax_bicgstab(opts),
             Method::Cg => self.relax_cg(opts),
             Method::Jacobi => self.relax_jacobi(opts),
         }
@@ -195,8 +273,9 @@ impl<T: Real> Cnn<T> {
         let cells = &lattice.cells;
         let u = &mut state.u;
         let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-        if reference == 0.0 || !reference.is_finite() {
-            // Nothing drives the free components: the answer is zero there.
+        if reference <= flush_floor::<T>() || !reference.is_finite() {
+            // Nothing (resolvable) drives the free components: the answer
+            // is zero there.
             for &p in cells {
                 let p = p as usize;
                 for a in 0..3 {
@@ -214,15 +293,22 @@ impl<T: Real> Cnn<T> {
         }
         let mut rel = rr.sqrt() / reference;
         let mut it = 0;
-        if rel > opts.tolerance {
+        // The recursive residual drifts from the true one in low precision:
+        // when the true residual misses the tolerance, CG restarts from it
+        // (a few times at most; each restart costs one extra operator).
+        let mut restarts = 0;
+        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
+            restarts += 1;
             kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z);
             work.p.copy_from(&work.z);
             let mut rz = kernel::dot(cells, &work.r, &work.z);
+            let mut broke_down = false;
             while it < opts.max_iterations {
                 it += 1;
                 kernel::apply_masked(&op, fixed, &work.p, &mut work.q);
                 let pq = kernel::dot(cells, &work.p, &work.q);
                 if pq <= 0.0 || !pq.is_finite() {
+                    broke_down = true;
                     break;
                 }
                 let alpha = rz / pq;
@@ -239,10 +325,122 @@ impl<T: Real> Cnn<T> {
                 rz = rz_new;
                 kernel::xpby(cells, &work.z, T::of(beta), &mut work.p);
             }
-            // The recursive residual drifts from the true one in low
-            // precision: report the true residual.
+            // Report (and restart from) the true residual.
             let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
             rel = rr.sqrt() / reference;
+            if broke_down || !rel.is_finite() {
+                break;
+            }
+        }
+        let saturated = self.saturate();
+        SolveReport {
+            iterations: it,
+            relative_residual: rel,
+            converged: rel <= opts.tolerance,
+            saturated,
+        }
+    }
+
+    /// BiCGStab preconditioned by the cell update, for the `fd` templates:
+    /// their rows are central differences in the interior and element rows
+    /// at the surface, so the operator is not symmetric where the two meet
+    /// and conjugate gradients does not apply. One iteration costs two
+    /// operator applications. Same fixed point, same report.
+    fn relax_bicgstab(&mut self, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm();
+        let Self {
+            work,
+            state,
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
+            tpl,
+            effective,
+            lattice,
+            ..
+        } = self;
+        let op = Operator {
+            table: effective,
+            tpl,
+            offsets: &lattice.offsets,
+            cells: &lattice.cells,
+        };
+        let cells = &lattice.cells;
+        let u = &mut state.u;
+        if reference <= flush_floor::<T>() || !reference.is_finite() {
+            for &p in cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    if fixed[p] & (1 << a) == 0 {
+                        u.c[a][p] = T::zero();
+                    }
+                }
+            }
+            return SolveReport {
+                iterations: 0,
+                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
+                converged: reference.is_finite(),
+                saturated: 0,
+            };
+        }
+        let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
+        let mut rel = rr.sqrt() / reference;
+        let mut it = 0;
+        let mut restarts = 0;
+        let pre = |r: &crate::Field3<T>, z: &mut crate::Field3<T>| {
+            kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, r, z)
+        };
+        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
+            restarts += 1;
+            work.rhat.copy_from(&work.r);
+            work.p.fill_zero();
+            work.v.fill_zero();
+            let (mut rho, mut alpha, mut omega) = (1.0f64, 1.0f64, 1.0f64);
+            while it < opts.max_iterations {
+                it += 1;
+                let rho_new = kernel::dot(cells, &work.rhat, &work.r);
+                if rho_new == 0.0 || !rho_new.is_finite() {
+                    break;
+                }
+                let beta = (rho_new / rho) * (alpha / omega);
+                rho = rho_new;
+                // p = r + beta (p - omega v)
+                kernel::axpy(cells, T::of(-omega), &work.v, &mut work.p);
+                kernel::xpby(cells, &work.r, T::of(beta), &mut work.p);
+                pre(&work.p, &mut work.y);
+                kernel::apply_masked(&op, fixed, &work.y, &mut work.v);
+                let rv = kernel::dot(cells, &work.rhat, &work.v);
+                if rv == 0.0 || !rv.is_finite() {
+                    break;
+                }
+                alpha = rho / rv;
+                kernel::axpy(cells, T::of(alpha), &work.y, u);
+                kernel::axpy(cells, T::of(-alpha), &work.v, &mut work.r);
+                rel = kernel::dot(cells, &work.r, &work.r).sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() {
+                    break;
+                }
+                pre(&work.r, &mut work.z);
+                kernel::apply_masked(&op, fixed, &work.z, &mut work.q);
+                let tt = kernel::dot(cells, &work.q, &work.q);
+                if tt == 0.0 || !tt.is_finite() {
+                    break;
+                }
+                omega = kernel::dot(cells, &work.q, &work.r) / tt;
+                kernel::axpy(cells, T::of(omega), &work.z, u);
+                kernel::axpy(cells, T::of(-omega), &work.q, &mut work.r);
+                rel = kernel::dot(cells, &work.r, &work.r).sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() || omega == 0.0 {
+                    break;
+                }
+            }
+            let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
+            rel = rr.sqrt() / reference;
+            // A breakdown restarts from the true residual.
+            if !rel.is_finite() {
+                break;
+            }
         }
         let saturated = self.saturate();
         SolveReport {
@@ -314,6 +512,22 @@ impl<T: Real> Cnn<T> {
 
     fn relax_jacobi(&mut self, opts: &SolveOptions) -> SolveReport {
         let reference = self.reference_norm();
+        if reference <= flush_floor::<T>() {
+            for &p in &self.lattice.cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    if self.fixed[p] & (1 << a) == 0 {
+                        self.state.u.c[a][p] = T::zero();
+                    }
+                }
+            }
+            return SolveReport {
+                iterations: 0,
+                relative_residual: 0.0,
+                converged: true,
+                saturated: 0,
+            };
+        }
         let omega = T::of(self.jacobi_omega());
         let op = Operator {
             table: &self.effective,

@@ -276,7 +276,26 @@ fn build_template(
             }
         }
     }
+    clean(&mut e);
+    clean(&mut v);
     (e, v, mass)
+}
+
+/// Relative size below which an assembled template entry is roundoff of an
+/// exact zero (the element integrals are sums of O(1) terms).
+pub const ROUNDOFF: f64 = 1e-12;
+
+/// Sets the roundoff entries (below [`ROUNDOFF`] times the largest entry)
+/// to exact zeros. They carry no physics, and multiplied by a decaying
+/// state they reach the subnormal range first, where arithmetic is two
+/// orders of magnitude slower.
+fn clean(t: &mut Template) {
+    let max = t.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    for x in t.iter_mut().flatten() {
+        if x.abs() < ROUNDOFF * max {
+            *x = 0.0;
+        }
+    }
 }
 
 /// The central-difference template `-h^3 [(l + m) grad div + m lap]`
