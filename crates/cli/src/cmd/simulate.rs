@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hapticell_core::SolveReport;
+use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig};
+use hapticell_core::{Cnn, SolveReport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -208,6 +209,27 @@ pub struct RunResult {
     pub applied: Vec<(f64, f64)>,
 }
 
+/// The network a run steps: plain, or owned by a haptic scene (`[tool]`).
+enum Engine {
+    Plain(Box<Cnn<f64>>),
+    Scene(Box<HapticScene<f64>>),
+}
+
+impl Engine {
+    fn cnn(&self) -> &Cnn<f64> {
+        match self {
+            Engine::Plain(c) => c,
+            Engine::Scene(s) => s.cnn(),
+        }
+    }
+    fn cnn_mut(&mut self) -> &mut Cnn<f64> {
+        match self {
+            Engine::Plain(c) => c,
+            Engine::Scene(s) => s.cnn_mut(),
+        }
+    }
+}
+
 /// Runs one scenario into `out`.
 fn simulate(
     sc: &Scenario,
@@ -221,13 +243,14 @@ fn simulate(
     let mut rec = Recorder::new(&model, sc.tool.is_some());
     let mut files: Vec<String> = Vec::new();
     let solve_json;
-    match sc.solve {
+    let mut tool_json = None;
+    let engine = match sc.solve {
         Solve::Static => {
             model.apply(None);
             let rep = model.cnn.solve_static(&model.options);
-            check_state(&model, 0.0)?;
+            check_state(&model.cnn, 0.0)?;
             progress.inc();
-            rec.record(&model, 0.0, 1.0);
+            rec.record(&model, &model.cnn, 0.0, 1.0);
             if let Some(m) = &mesh {
                 out.write("result.vtu", m.render(&model.cnn, None).as_bytes())?;
                 files.push("result.vtu".into());
@@ -248,46 +271,70 @@ fn simulate(
                     rep.relative_residual, rep.iterations, sc.tolerance
                 );
             }
+            Engine::Plain(Box::new(model.cnn.clone()))
         }
         Solve::Dynamic {
             dt_s,
             duration_s,
             output_every_s,
         } => {
-            if sc.tool.is_some() {
-                bail!(
-                    "{}: `tool`: [tool] is not supported by `simulate` in this build yet",
-                    sc.source.file.display()
-                );
-            }
+            let mut engine = match &sc.tool {
+                None => Engine::Plain(Box::new(model.cnn.clone())),
+                Some(t) => {
+                    let tool = &t.item;
+                    let mut cfg = SceneConfig::new(tool.radius_m);
+                    cfg.device = DeviceSpec::preset(&tool.device)
+                        .expect("the device name was checked at load");
+                    cfg.solve = model.options;
+                    let scene = HapticScene::new(model.cnn.clone(), cfg).map_err(|e| {
+                        sc.source.error(&t.key, format!("cannot set up the tool: {e}"))
+                    })?;
+                    Engine::Scene(Box::new(scene))
+                }
+            };
             let n = steps(dt_s, duration_s);
             let every = ((output_every_s / dt_s).round() as u64).max(1);
             let mut frames: Vec<(f64, String)> = Vec::new();
-            let frame = |model: &Model, t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
+            let frame = |cnn: &Cnn<f64>, t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
                 if let Some(m) = mesh.as_ref().filter(|_| sc.vtk_frames) {
                     let name = format!("frames/frame_{:06}.vtu", frames.len());
-                    out.write(&name, m.render(&model.cnn, Some(t)).as_bytes())?;
+                    out.write(&name, m.render(cnn, Some(t)).as_bytes())?;
                     frames.push((t, name));
                 }
                 Ok(())
             };
-            rec.record(&model, 0.0, first_fraction(&model, 0.0));
-            frame(&model, 0.0, &mut frames)?;
+            rec.record(&model, engine.cnn(), 0.0, first_fraction(&model, 0.0));
+            if let Some(t) = &sc.tool {
+                rec.tool_row(0.0, t.item.position_at(0.0), [0.0; 3], false);
+            }
+            frame(engine.cnn(), 0.0, &mut frames)?;
             let mut stats = StepStats::default();
             for s in 1..=n {
                 let t = s as f64 * dt_s;
-                model.apply(Some(t));
-                let rep = model.cnn.step(dt_s, &model.options);
+                model.apply_on(engine.cnn_mut(), Some(t));
+                let rep = match (&mut engine, &sc.tool) {
+                    (Engine::Scene(scene), Some(tool)) => {
+                        let o = scene.tick(tool.item.position_at(t), dt_s);
+                        if let Some(f) = o.fault {
+                            bail!("the haptic scene reported a fault at t = {t} s: {f}");
+                        }
+                        if s % every == 0 || s == n {
+                            rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
+                        }
+                        o.solve
+                    }
+                    (e, _) => e.cnn_mut().step(dt_s, &model.options),
+                };
                 stats.add(&rep);
-                check_state(&model, t)?;
+                check_state(engine.cnn(), t)?;
                 progress.inc();
                 if s % every == 0 || s == n {
-                    rec.record(&model, t, first_fraction(&model, t));
-                    frame(&model, t, &mut frames)?;
+                    rec.record(&model, engine.cnn(), t, first_fraction(&model, t));
+                    frame(engine.cnn(), t, &mut frames)?;
                 }
             }
             if let Some(m) = &mesh {
-                out.write("result.vtu", m.render(&model.cnn, Some(n as f64 * dt_s)).as_bytes())?;
+                out.write("result.vtu", m.render(engine.cnn(), Some(n as f64 * dt_s)).as_bytes())?;
                 files.push("result.vtu".into());
                 if sc.vtk_frames {
                     out.write("result.pvd", pvd(&frames).as_bytes())?;
@@ -316,8 +363,25 @@ fn simulate(
                 "method": method_name(sc),
                 "wall_time_s": started.elapsed().as_secs_f64(),
             });
+            if let (Engine::Scene(scene), Some(t)) = (&engine, &sc.tool) {
+                let m = scene.metrics();
+                tool_json = Some(json!({
+                    "radius": t.item.radius_m,
+                    "device": t.item.device,
+                    "peak_force_n": m.peak_force_n,
+                    "peak_raw_force_n": m.peak_raw_force_n,
+                    "contact_time_s": m.contact_time_s,
+                    "contacts_started": m.contacts_started,
+                    "max_indentation_m": m.max_indentation_m,
+                    "time_above_safe_s": m.time_above_safe_s,
+                    "safe_force_n": m.safe_force_n,
+                    "fault_ticks": m.fault_ticks,
+                }));
+            }
+            engine
         }
-    }
+    };
+    let cnn = engine.cnn();
 
     out.write("probes.csv", rec.probes_csv.as_str().as_bytes())?;
     files.push("probes.csv".into());
@@ -325,13 +389,16 @@ fn simulate(
         out.write("reaction.csv", r.as_str().as_bytes())?;
         files.push("reaction.csv".into());
     }
+    if let Some(r) = &rec.tool_csv {
+        out.write("tool.csv", r.as_str().as_bytes())?;
+        files.push("tool.csv".into());
+    }
     if opts.plots {
         files.extend(rec.plots(out, matches!(sc.solve, Solve::Static))?);
     }
     let mut files_sorted = vec!["summary.json".to_string()];
     files_sorted.extend(files);
 
-    let cnn = &model.cnn;
     let probes: Vec<Value> = model
         .probes
         .iter()
@@ -366,7 +433,10 @@ fn simulate(
         "files": files_sorted,
     });
     if !model.drives.is_empty() {
-        summary["reaction"] = json!(model.drive_reaction());
+        summary["reaction"] = json!(model.drive_reaction(cnn));
+    }
+    if let Some(t) = tool_json {
+        summary["tool"] = t;
     }
     Ok(RunResult {
         summary,
@@ -387,8 +457,8 @@ fn first_fraction(model: &Model, t_s: f64) -> f64 {
     model.drives.first().map_or(1.0, |d| d.disp.fraction_at(t_s))
 }
 
-fn check_state(model: &Model, t_s: f64) -> Result<()> {
-    if !model.cnn.is_finite() {
+fn check_state(cnn: &Cnn<f64>, t_s: f64) -> Result<()> {
+    if !cnn.is_finite() {
         bail!(
             "the displacement became non-finite at t = {t_s} s (an unstable or ill-posed scenario: check the supports and the material)"
         );
@@ -419,16 +489,20 @@ impl StepStats {
 struct Recorder {
     probes_csv: Csv,
     reaction_csv: Option<Csv>,
+    tool_csv: Option<Csv>,
+    tool: Vec<(f64, [f64; 3], bool)>,
     series: Vec<(String, Vec<(f64, [f64; 3])>)>,
     reaction: Vec<(f64, [f64; 3])>,
     applied: Vec<(f64, f64)>,
 }
 
 impl Recorder {
-    fn new(model: &Model, _tool: bool) -> Self {
+    fn new(model: &Model, tool: bool) -> Self {
         Self {
             probes_csv: Csv::new("t,name,ux,uy,uz"),
             reaction_csv: (!model.drives.is_empty()).then(|| Csv::new("t,fx,fy,fz")),
+            tool_csv: tool.then(|| Csv::new("t,x,y,z,fx,fy,fz,contact")),
+            tool: Vec::new(),
             series: model
                 .probes
                 .iter()
@@ -439,15 +513,31 @@ impl Recorder {
         }
     }
 
-    fn record(&mut self, model: &Model, t: f64, fraction: f64) {
+    fn tool_row(&mut self, t: f64, x: [f64; 3], f: [f64; 3], contact: bool) {
+        if let Some(csv) = &mut self.tool_csv {
+            csv.row(&[
+                num(t),
+                num(x[0]),
+                num(x[1]),
+                num(x[2]),
+                num(f[0]),
+                num(f[1]),
+                num(f[2]),
+                u8::from(contact).to_string(),
+            ]);
+            self.tool.push((t, f, contact));
+        }
+    }
+
+    fn record(&mut self, model: &Model, cnn: &Cnn<f64>, t: f64, fraction: f64) {
         for (p, s) in model.probes.iter().zip(&mut self.series) {
-            let u = model.cnn.displacement(p.node);
+            let u = cnn.displacement(p.node);
             self.probes_csv
                 .row(&[num(t), p.name.clone(), num(u[0]), num(u[1]), num(u[2])]);
             s.1.push((t, u));
         }
         if let Some(csv) = &mut self.reaction_csv {
-            let f = model.drive_reaction();
+            let f = model.drive_reaction(cnn);
             csv.row(&[num(t), num(f[0]), num(f[1]), num(f[2])]);
             self.reaction.push((t, f));
         }
@@ -523,6 +613,32 @@ impl Recorder {
             )?;
             files.push("reaction.png".into());
         }
+        if !self.tool.is_empty() {
+            let mut series: Vec<Series> = ["fx", "fy", "fz"]
+                .iter()
+                .enumerate()
+                .map(|(a, c)| {
+                    Series::line(*c, self.tool.iter().map(|&(t, f, _)| (t, f[a])).collect())
+                })
+                .collect();
+            series.push(Series::line(
+                "|f|",
+                self.tool
+                    .iter()
+                    .map(|&(t, f, _)| (t, crate::scenario::norm(f)))
+                    .collect(),
+            ));
+            line_plot(
+                &out.path("tool.png"),
+                &Labels {
+                    title: "force on the tool after the force pipeline",
+                    x: "time (s)",
+                    y: "force (N)",
+                },
+                &series,
+            )?;
+            files.push("tool.png".into());
+        }
         Ok(files)
     }
 }
@@ -535,7 +651,7 @@ fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Res
     let mut elastic = Model::build(sc)?;
     elastic.apply(None);
     let rep = elastic.cnn.solve_static(&elastic.options);
-    check_state(&elastic, 0.0)?;
+    check_state(&elastic.cnn, 0.0)?;
     let elastic_u: Vec<[f64; 3]> = elastic
         .probes
         .iter()

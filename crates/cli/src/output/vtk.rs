@@ -73,16 +73,6 @@ impl VtkMesh {
         }
     }
 
-    /// Number of points.
-    pub fn point_count(&self) -> usize {
-        self.points.len()
-    }
-
-    /// Number of hexahedra.
-    pub fn cell_count(&self) -> usize {
-        self.hexes.len()
-    }
-
     /// The displacement gradient `du_i/dx_j` (row-major) at the centre of
     /// hexahedron `h`.
     pub fn gradient(&self, cnn: &Cnn<f64>, h: usize) -> [f64; 9] {

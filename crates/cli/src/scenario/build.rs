@@ -164,29 +164,45 @@ impl Model {
     /// Sets the forces and prescribed displacements for time `t_s`; `None`
     /// is the static case: every load, every displacement at its full value.
     pub fn apply(&mut self, t_s: Option<f64>) {
-        self.cnn.clear_forces();
-        for l in &self.loads {
+        let Self {
+            cnn, loads, drives, ..
+        } = self;
+        apply_parts(loads, drives, cnn, t_s);
+    }
+
+    /// [`Model::apply`] on another network of the same grid (the one a
+    /// haptic scene owns).
+    pub fn apply_on(&self, cnn: &mut Cnn<f64>, t_s: Option<f64>) {
+        apply_parts(&self.loads, &self.drives, cnn, t_s);
+    }
+
+    /// The total reaction on the driven nodes of `cnn` (N): the force the
+    /// drive applies to the tissue.
+    pub fn drive_reaction(&self, cnn: &Cnn<f64>) -> [f64; 3] {
+        cnn.total_reaction(&self.driven)
+    }
+}
+
+/// Loads and prescribed displacements at `t_s` onto `cnn`.
+fn apply_parts(loads: &[BuiltLoad], drives: &[BuiltDrive], cnn: &mut Cnn<f64>, t_s: Option<f64>) {
+    {
+        cnn.clear_forces();
+        for l in loads {
             if t_s.is_none_or(|t| l.load.active_at(t)) {
                 for &(n, f) in &l.nodal {
-                    self.cnn.add_force(n, f);
+                    cnn.add_force(n, f);
                 }
             }
         }
-        for d in &self.drives {
+        for d in drives {
             let v = match t_s {
                 None => d.disp.value_m,
                 Some(t) => d.disp.value_at(t),
             };
             for &n in &d.nodes {
-                self.cnn.fix(n, d.disp.components, v);
+                cnn.fix(n, d.disp.components, v);
             }
         }
-    }
-
-    /// The total reaction on the driven nodes (N): the force the drive
-    /// applies to the tissue.
-    pub fn drive_reaction(&self) -> [f64; 3] {
-        self.cnn.total_reaction(&self.driven)
     }
 }
 
@@ -283,32 +299,35 @@ fn shape_test(
 }
 
 /// The grid of a mesh domain (the voxelizer of hapticell-mesh).
-fn mesh_grid(
-    sc: &Scenario,
-    path: &std::path::Path,
-    _units: &str,
-) -> Result<Grid, ScenarioError> {
-    Err(sc.source.error(
-        &super::KeyPath::root("domain").key("mesh"),
-        format!(
-            "mesh domains ({}) are not supported by this build yet",
-            path.display()
-        ),
-    ))
+fn mesh_grid(sc: &Scenario, path: &std::path::Path, units: &str) -> Result<Grid, ScenarioError> {
+    let key = super::KeyPath::root("domain").key("mesh");
+    let units = hapticell_mesh::Units::parse(units)
+        .ok_or_else(|| sc.source.error(&key, format!("unknown unit `{units}`")))?;
+    let model = hapticell_mesh::voxelize_path(
+        path,
+        sc.spacing_m,
+        units,
+        &hapticell_mesh::VoxelizeOptions::default(),
+    )
+    .map_err(|e| sc.source.error(&key, format!("cannot mesh {}: {e}", path.display())))?;
+    model
+        .to_grid(vec![sc.material])
+        .map_err(|e| sc.source.error(&key, e.to_string()))
 }
 
 /// Point-in-closed-surface test of a mesh file.
 fn surface_inside(
     sc: &Scenario,
     path: &std::path::Path,
-    _units: &str,
+    units: &str,
     key: &super::KeyPath,
 ) -> Result<Inside, ScenarioError> {
-    Err(sc.source.error(
-        &key.key("mesh"),
-        format!(
-            "mesh-shaped region materials ({}) are not supported by this build yet",
-            path.display()
-        ),
-    ))
+    let key = key.key("mesh");
+    let units = hapticell_mesh::Units::parse(units)
+        .ok_or_else(|| sc.source.error(&key, format!("unknown unit `{units}`")))?;
+    let surface = hapticell_mesh::ClosedSurface::from_path(path, units).map_err(|e| {
+        sc.source
+            .error(&key, format!("cannot read a closed surface from {}: {e}", path.display()))
+    })?;
+    Ok(Box::new(move |p| surface.contains(p)))
 }

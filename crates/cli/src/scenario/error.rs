@@ -3,7 +3,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use toml::de::DeValue;
+use toml::de::{DeTable, DeValue};
 
 /// One step of a key path: a table key or an array index.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -110,7 +110,8 @@ impl Source {
 
     /// The line where `path` is written (or its deepest written parent).
     pub fn locate(&self, path: &KeyPath) -> Option<usize> {
-        let doc = DeValue::parse(&self.text).ok()?;
+        let table = DeTable::parse(&self.text).ok()?;
+        let doc = toml::Spanned::new(table.span(), DeValue::Table(table.into_inner()));
         let mut cur = &doc;
         let mut best = None;
         for seg in &path.0 {
@@ -139,13 +140,4 @@ impl Source {
         }
     }
 
-    /// An error about the file as a whole.
-    pub fn file_error(&self, message: impl Into<String>) -> ScenarioError {
-        ScenarioError {
-            file: self.file.clone(),
-            line: None,
-            key: None,
-            message: message.into(),
-        }
-    }
 }

@@ -280,14 +280,6 @@ impl Scenario {
         Self::check(src, raw)
     }
 
-    /// The folder relative file names are resolved against.
-    pub fn base_dir(&self) -> PathBuf {
-        match self.source.file.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        }
-    }
-
     fn check(src: Source, raw: RawScenario) -> Result<Self, ScenarioError> {
         let base = match src.file.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -805,7 +797,7 @@ fn material(
 }
 
 fn check_units(src: &Source, key: &KeyPath, u: &str) -> Result<(), ScenarioError> {
-    if matches!(u, "m" | "cm" | "mm") {
+    if hapticell_mesh::Units::parse(u).is_some() {
         Ok(())
     } else {
         Err(src.error(key, format!("unknown unit `{u}`, expected \"m\", \"cm\" or \"mm\"")))
@@ -874,10 +866,13 @@ fn tool(
         return Err(src.error(&pk, "keyframe times must not decrease"));
     }
     let device = t.device.clone().unwrap_or_else(|| "falcon".into());
-    if !matches!(device.as_str(), "falcon" | "touch" | "none") {
+    if hapticell_core::haptics::DeviceSpec::preset(&device).is_none() {
         return Err(src.error(
             &key.key("device"),
-            format!("unknown device `{device}`, expected \"falcon\", \"touch\" or \"none\""),
+            format!(
+                "unknown device `{device}`, expected one of {:?}",
+                hapticell_core::haptics::DeviceSpec::PRESET_NAMES
+            ),
         ));
     }
     Ok(Tool {

@@ -1,0 +1,259 @@
+//! Malformed scenarios: each gives its one-line error (file, line, key,
+//! reason) and a non-zero exit, never a panic, and writes nothing.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_hapticell");
+
+/// A valid base scenario; cases replace or append lines.
+const BASE: &str = r#"[material]
+lambda = 5586.0
+mu = 620.0
+density = 1000.0
+
+[domain]
+box = { min = [0.0, 0.0, 0.0], max = [0.4, 0.4, 0.2] }
+spacing = 0.1
+
+[[fixed]]
+box = { min = [-1.0, -1.0, -1.0], max = [2.0, 2.0, 0.0] }
+
+[[load]]
+force = [0.0, 0.0, -0.05]
+sphere = { center = [0.2, 0.2, 0.2], radius = 0.01 }
+
+[[probe]]
+name = "p1"
+at = [0.2, 0.2, 0.2]
+"#;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("simulate_errors").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `(name, scenario text, substrings the error line must contain)`.
+fn cases() -> Vec<(&'static str, String, Vec<&'static str>)> {
+    let with = |from: &str, to: &str| {
+        assert!(BASE.contains(from), "{from}");
+        BASE.replacen(from, to, 1)
+    };
+    let plus = |extra: &str| format!("{BASE}\n{extra}");
+    vec![
+        (
+            "unknown_key",
+            with("mu = 620.0", "mu = 620.0\nlamda = 1.0"),
+            vec![":4:", "`material.lamda`", "unknown field `lamda`"],
+        ),
+        (
+            "unknown_table",
+            plus("[solver]\nkind = \"static\""),
+            vec![":21:", "unknown field `solver`"],
+        ),
+        (
+            "wrong_type",
+            with("spacing = 0.1", "spacing = \"0.1\""),
+            vec![":8:", "`domain.spacing`", "invalid type: string"],
+        ),
+        (
+            "wrong_type_in_array",
+            with("force = [0.0, 0.0, -0.05]", "force = [0.0, \"down\", -0.05]"),
+            vec![":14:", "`load[0].force[1]`", "invalid type: string"],
+        ),
+        (
+            "region_selects_no_node",
+            with(
+                "box = { min = [-1.0, -1.0, -1.0], max = [2.0, 2.0, 0.0] }",
+                "box = { min = [5.0, 5.0, 5.0], max = [6.0, 6.0, 6.0] }",
+            ),
+            vec![":10:", "`fixed[0]`", "selects no node"],
+        ),
+        (
+            "invalid_material",
+            with("lambda = 5586.0\nmu = 620.0", "young = 1800.0\npoisson = 0.5"),
+            vec![":1:", "`material`", "invalid material", "Poisson"],
+        ),
+        (
+            "negative_modulus",
+            with("mu = 620.0", "mu = -620.0"),
+            vec!["`material`", "invalid material", "mu"],
+        ),
+        (
+            "mixed_material_keys",
+            with("mu = 620.0", "young = 1800.0"),
+            vec!["`material`", "either `lambda` and `mu`"],
+        ),
+        (
+            "missing_mesh_file",
+            with(
+                "box = { min = [0.0, 0.0, 0.0], max = [0.4, 0.4, 0.2] }",
+                "mesh = \"no-such-liver.msh\"",
+            ),
+            vec![":7:", "`domain.mesh`", "no-such-liver.msh", "not found"],
+        ),
+        (
+            "missing_material",
+            BASE.replacen("[material]\nlambda = 5586.0\nmu = 620.0\ndensity = 1000.0\n", "", 1),
+            vec!["missing field `material`"],
+        ),
+        (
+            "bad_toml",
+            with("spacing = 0.1", "spacing = = 0.1"),
+            vec![":8:", "not valid TOML"],
+        ),
+        (
+            "negative_spacing",
+            with("spacing = 0.1", "spacing = -0.1"),
+            vec![":8:", "`domain.spacing`", "positive length"],
+        ),
+        (
+            "box_not_whole_cubes",
+            with("max = [0.4, 0.4, 0.2]", "max = [0.45, 0.4, 0.2]"),
+            vec![":7:", "`domain.box`", "whole number"],
+        ),
+        (
+            "unknown_solve_kind",
+            plus("[solve]\nkind = \"quasi\""),
+            vec![":22:", "`solve.kind`", "unknown variant `quasi`"],
+        ),
+        (
+            "dynamic_without_dt",
+            plus("[solve]\nkind = \"dynamic\"\nduration = 1.0"),
+            vec!["`solve`", "needs `dt`"],
+        ),
+        (
+            "force_and_traction",
+            with("force = [0.0, 0.0, -0.05]", "force = [0.0, 0.0, -0.05]\ntraction = [0.0, 0.0, -1.0]"),
+            vec![":13:", "`load[0]`", "not both"],
+        ),
+        (
+            "traction_no_face",
+            with("force = [0.0, 0.0, -0.05]\nsphere = { center = [0.2, 0.2, 0.2], radius = 0.01 }",
+                 "traction = [0.0, 0.0, -1.0]\nsphere = { center = [0.2, 0.2, 0.1], radius = 0.01 }"),
+            vec!["`load[0]`", "no free boundary face"],
+        ),
+        (
+            "bad_component",
+            with("max = [2.0, 2.0, 0.0] }", "max = [2.0, 2.0, 0.0] }\ncomponents = [\"x\", \"w\"]"),
+            vec![":12:", "`fixed[0].components[1]`", "unknown variant `w`"],
+        ),
+        (
+            "duplicate_probe",
+            plus("[[probe]]\nname = \"p1\"\nat = [0.0, 0.0, 0.2]"),
+            vec!["`probe[1].name`", "defined twice"],
+        ),
+        (
+            "probe_outside",
+            plus("[[probe]]\nname = \"far\"\nat = [3.0, 3.0, 3.0]"),
+            vec!["`probe[1].at`", "outside the model"],
+        ),
+        (
+            "tool_needs_dynamic",
+            plus("[tool]\nradius = 0.01\npath = [[0.0, 0.2, 0.2, 0.3]]"),
+            vec![":21:", "`tool`", "kind = \"dynamic\""],
+        ),
+        (
+            "unknown_device",
+            plus(
+                "[tool]\nradius = 0.01\npath = [[0.0, 0.2, 0.2, 0.3]]\ndevice = \"glove\"\n[solve]\nkind = \"dynamic\"\ndt = 0.01\nduration = 0.02",
+            ),
+            vec!["`tool.device`", "unknown device `glove`"],
+        ),
+        (
+            "sweep_without_displacement",
+            plus("[sweep]\nvelocity = [0.1]\n[solve]\nkind = \"dynamic\"\ndt = 0.01\nduration = 0.02"),
+            vec!["`sweep`", "needs at least one [[displacement]]"],
+        ),
+        (
+            "region_material_no_cube",
+            plus("[[region_material]]\nsphere = { center = [0.1, 0.1, 0.1], radius = 0.001 }\nyoung = 18000.0\npoisson = 0.45"),
+            vec![":21:", "`region_material[0]`", "no cube centre"],
+        ),
+        (
+            "region_without_shape",
+            plus("[[displacement]]\nvalue = [0.0, 0.0, -0.01]"),
+            vec![":21:", "`displacement[0]`", "needs a region"],
+        ),
+        (
+            "negative_velocity",
+            plus("[[displacement]]\nvalue = [0.0, 0.0, -0.01]\nvelocity = -1.0\nsphere = { center = [0.2, 0.2, 0.2], radius = 0.01 }"),
+            vec![":23:", "`displacement[0].velocity`", "positive speed"],
+        ),
+    ]
+    .into_iter()
+    .collect()
+}
+
+#[test]
+fn malformed_scenarios_give_one_line_errors() {
+    let all = cases();
+    assert!(all.len() >= 10, "the table needs at least ten cases");
+    let mut failures = Vec::new();
+    for (name, text, expect) in &all {
+        let dir = tmp(name);
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out_dir = dir.join("out");
+        let o = Command::new(BIN)
+            .arg("simulate")
+            .arg(&file)
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        let code = o.status.code();
+        let one_line = stderr.trim_end().lines().count() == 1;
+        let mut ok = code == Some(1) && one_line && stderr.starts_with("error: ");
+        ok &= stderr.contains(&format!("{name}.toml"));
+        ok &= expect.iter().all(|e| stderr.contains(e));
+        ok &= !stderr.contains("panicked") && !stderr.contains("RUST_BACKTRACE");
+        ok &= !out_dir.exists();
+        if !ok {
+            failures.push(format!("{name}: exit {code:?}, stderr {stderr:?}, expected {expect:?}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn missing_scenario_file_is_an_error() {
+    let dir = tmp("missing_file");
+    let o = Command::new(BIN)
+        .arg("simulate")
+        .arg(dir.join("nothing-here.toml"))
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("nothing-here.toml") && stderr.contains("cannot read"), "{stderr}");
+}
+
+#[test]
+fn the_base_scenario_is_valid() {
+    // The table's cases are wrong only by what each changes.
+    let dir = tmp("base");
+    let file = dir.join("base.toml");
+    std::fs::write(&file, BASE).unwrap();
+    let o = Command::new(BIN)
+        .args(["simulate", "--check"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn help_explains_every_option_with_units() {
+    let o = Command::new(BIN).args(["simulate", "--help"]).output().unwrap();
+    assert!(o.status.success());
+    let help = String::from_utf8_lossy(&o.stdout);
+    for needle in ["--out", "--force", "--check", "--no-vtk", "--no-plots", "--quiet", "in m", "in s", "in N", "Pa"] {
+        assert!(help.contains(needle), "`{needle}` missing from:\n{help}");
+    }
+}
