@@ -29,6 +29,7 @@ pub mod record;
 pub mod ring;
 pub mod runtime;
 pub mod safety;
+pub mod scene;
 pub mod sim;
 pub mod stats;
 pub mod triple;

@@ -630,7 +630,7 @@ fn haptic_loop(
             }
         }
         if let Some(fw) = field_w.as_mut()
-            && tick % u64::from(cfg.field_every) == 0
+            && tick.is_multiple_of(u64::from(cfg.field_every))
         {
             let f = fw.write();
             f.tick = tick;

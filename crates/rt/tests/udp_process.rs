@@ -33,7 +33,7 @@ fn client_child() {
         c.send_state([0.0, 0.0, -0.01], [0.0; 3], 0).unwrap();
         while let Some(f) = c.try_recv_force().unwrap() {
             got += 1;
-            if got % 100 == 0 {
+            if got.is_multiple_of(100) {
                 println!("FORCE {got} {}", f.force_n[2]);
             }
         }

@@ -1,12 +1,204 @@
-//! `hapticell demo`.
+//! `hapticell demo [--headless] [--duration S] [--out DIR]`: the main job on
+//! a built-in default. The phantom liver (`hapticell_mesh::phantom`), resting
+//! on a table (its lowest layer of cells fixed), is pressed by a 1 cm
+//! spherical tool on a scripted press-hold-release path, in the real-time
+//! loop; the outputs (stats.json, force.csv) go to DIR and the stats are
+//! printed.
 
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
 use clap::Args;
+use hapticell_core::{Cnn, CnnParams, Components, Material};
+use hapticell_rt::clock::{PinPolicy, RtPolicy};
+use hapticell_rt::device::{ScriptedDevice, Trajectory};
+use serde_json::json;
+
+use super::run::{LiveRun, live, make_scene, prepare_out_dir};
 
 /// Options of `hapticell demo`.
 #[derive(Debug, Args)]
-pub struct DemoArgs {}
+#[command(
+    long_about = "The main job on a built-in default: the phantom liver (20 x 15 x 8 cm) resting \
+on a table, pressed 6 mm deep by a 1 cm spherical tool and released, in the real-time haptic loop \
+(1000 Hz). Writes stats.json and force.csv to the output folder and prints the stats. Works on a \
+fresh checkout with no files of its own.",
+    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
+)]
+pub struct DemoArgs {
+    /// Run without the viewer (the viewer is not part of this build yet,
+    /// so the demo always runs headless and says so).
+    #[arg(long)]
+    pub headless: bool,
+
+    /// Run time (s); the press-hold-release path is stretched to fit.
+    #[arg(
+        long,
+        default_value_t = 5.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub duration: f64,
+
+    /// Output folder. Refused if it exists and is not empty, unless --force.
+    #[arg(long, short, default_value = "hapticell-out", value_name = "DIR")]
+    pub out: PathBuf,
+
+    /// Write into a non-empty output folder (replacing files of the same names).
+    #[arg(long)]
+    pub force: bool,
+
+    /// Cube edge of the phantom (m).
+    #[arg(
+        long,
+        default_value_t = 0.02,
+        value_name = "H",
+        allow_negative_numbers = true
+    )]
+    pub spacing: f64,
+
+    /// Tick rate (Hz), 100 to 10000.
+    #[arg(
+        long,
+        default_value_t = 1000.0,
+        value_name = "HZ",
+        allow_negative_numbers = true
+    )]
+    pub rate: f64,
+
+    /// Relaxation iterations per tick at most.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub iterations: usize,
+
+    /// Also record every tick's device input to `DIR/session.hcrec`.
+    #[arg(long)]
+    pub record: bool,
+
+    /// Do not ask for real-time priority (SCHED_FIFO) or lock memory.
+    #[arg(long)]
+    pub no_rt: bool,
+
+    /// Print only errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// The press-hold-release keyframes over `d` seconds for a tool of radius
+/// `r` over a surface at height `z_top` (node radius `rn`), `depth` deep.
+pub fn press_path(d: f64, x: f64, y: f64, z_contact: f64, depth: f64) -> Vec<[f64; 4]> {
+    let above = z_contact + 0.01;
+    let pressed = z_contact - depth;
+    vec![
+        [0.0, x, y, above],
+        [0.1 * d, x, y, above],
+        [0.4 * d, x, y, pressed],
+        [0.65 * d, x, y, pressed],
+        [0.9 * d, x, y, above],
+        [d, x, y, above],
+    ]
+}
 
 /// Runs `hapticell demo`.
-pub fn run(_args: DemoArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`hapticell demo` is not available in this build yet (issue 6)")
+pub fn run(args: DemoArgs) -> Result<()> {
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
+        bail!(
+            "--duration {}: must be a positive number of seconds",
+            args.duration
+        );
+    }
+    if !(args.spacing.is_finite() && (0.002..=0.04).contains(&args.spacing)) {
+        bail!("--spacing {} m: use 0.002 to 0.04 m", args.spacing);
+    }
+    if !(args.rate.is_finite() && (100.0..=10_000.0).contains(&args.rate)) {
+        bail!("--rate {} Hz is out of range: use 100 to 10000", args.rate);
+    }
+    if !args.headless && !args.quiet {
+        eprintln!("the viewer is not available in this build: running headless");
+    }
+    prepare_out_dir(&args.out, args.force)?;
+
+    let h = args.spacing;
+    let model = hapticell_mesh::phantom::try_liver(h)
+        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
+    let grid = model
+        .to_grid(vec![Material::liver()])
+        .context("liver phantom grid")?;
+    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).context("liver network")?;
+    // On a table: the lowest layer of cells is fixed.
+    let z_min = cnn
+        .cells()
+        .map(|n| cnn.position(n)[2])
+        .fold(f64::INFINITY, f64::min);
+    let base: Vec<_> = cnn
+        .cells()
+        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
+        .collect();
+    for &n in &base {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    // The tool presses the top of the right lobe's centre: the highest cell
+    // within a spacing of the model's x-y centre.
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for n in cnn.cells() {
+        let p = cnn.position(n);
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+    let z_top = cnn
+        .cells()
+        .map(|n| cnn.position(n))
+        .filter(|p| (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h)
+        .map(|p| p[2])
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !z_top.is_finite() {
+        bail!("the phantom has no cell under the tool");
+    }
+    let nodes = cnn.cell_count();
+    let radius = 0.01;
+    let z_contact = z_top + radius + 0.5 * h;
+    let keys = press_path(args.duration, cx, cy, z_contact, 0.006);
+    let path = Trajectory::from_keyframes(&keys).context("press path")?;
+    let (sim, spec) = make_scene(
+        cnn,
+        radius,
+        "falcon",
+        args.iterations,
+        [0.0; 3],
+        "demo liver",
+    )?;
+    let device = ScriptedDevice::new(path, spec.clone(), "press-hold-release");
+    if !args.quiet {
+        println!(
+            "demo: phantom liver, {nodes} nodes (h = {h} m, {} fixed on the table), tool r = {radius} m \
+             pressing 6 mm at ({cx:.3}, {cy:.3}), {} Hz for {} s",
+            base.len(),
+            args.rate,
+            args.duration
+        );
+    }
+    live(LiveRun {
+        sim,
+        device: Box::new(device),
+        rate_hz: args.rate,
+        duration_s: Some(args.duration),
+        out: args.out.clone(),
+        record: args.record,
+        spec,
+        spin_us: 150.0,
+        rt: RtPolicy {
+            fifo_priority: (!args.no_rt).then_some(80),
+            pin: PinPolicy::Auto,
+            lock_memory: !args.no_rt,
+        },
+        quiet: args.quiet,
+        extra: vec![(
+            "demo".into(),
+            json!({"spacing_m": h, "nodes": nodes, "tool_radius_m": radius, "press_depth_m": 0.006,
+                   "iterations_per_tick": args.iterations, "path": keys}),
+        )],
+    })?;
+    Ok(())
 }

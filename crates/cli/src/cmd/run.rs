@@ -1,12 +1,563 @@
-//! `hapticell run`.
+//! `hapticell run SCENARIO.toml [--device scripted:FILE | udp:ADDR] [--rate HZ]
+//! [--duration S] [--out DIR]`: the real-time haptic loop without a window.
+//!
+//! The scenario's network and tool become a haptic scene stepped by the
+//! runtime's haptic thread (`hapticell_rt`); `stats.json` and `force.csv`
+//! go to the output folder. See `docs/runtime.md`.
 
+use std::io::IsTerminal;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
 use clap::Args;
+use hapticell_core::haptics::{self, HapticScene, SceneConfig};
+use hapticell_core::{Cnn, Real};
+use hapticell_rt::clock::{PinPolicy, RtPolicy};
+use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDevice};
+use hapticell_rt::record::{self, Recording};
+use hapticell_rt::runtime::{self, RunConfig, RunReport};
+use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::{SafetyConfig, Simulation, protocol};
+use serde_json::{Value, json};
+
+use crate::scenario::Scenario;
+use crate::scenario::build::Model;
 
 /// Options of `hapticell run`.
 #[derive(Debug, Args)]
-pub struct RunArgs {}
+#[command(
+    long_about = "The real-time haptic loop without a window: the scenario's tissue and tool, \
+stepped by a haptic thread at a fixed rate on absolute deadlines. The device is the scenario's \
+[tool] path unless --device says otherwise: `scripted:FILE` (a CSV of t,x,y,z keyframes, linear \
+in between) or `udp:ADDR` (a device bridge speaking the hapticell device protocol, see \
+docs/device-protocol.md; `udp` alone binds 127.0.0.1:47800). Writes stats.json (rate, period and \
+compute percentiles, overruns by cause, watchdog events) and force.csv (t,x,y,z,fx,fy,fz,contact) \
+to the output folder. Ctrl-C stops the run cleanly.",
+    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
+)]
+pub struct RunArgs {
+    /// The scenario file (TOML, SI units).
+    pub scenario: PathBuf,
+
+    /// The device: `scripted:FILE` or `udp:ADDR` (default: the scenario's [tool] path).
+    #[arg(long, value_name = "SPEC")]
+    pub device: Option<String>,
+
+    /// Tick rate (Hz), 100 to 10000.
+    #[arg(
+        long,
+        default_value_t = 1000.0,
+        value_name = "HZ",
+        allow_negative_numbers = true
+    )]
+    pub rate: f64,
+
+    /// Run time (s). Default: to the end of a scripted path; until Ctrl-C for udp.
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+
+    /// Output folder (default `hapticell-out/<scenario name>-run`). Refused if
+    /// it exists and is not empty, unless --force.
+    #[arg(long, short, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Write into a non-empty output folder (replacing files of the same names).
+    #[arg(long)]
+    pub force: bool,
+
+    /// Also record every tick's device input to `DIR/session.hcrec`, for replay.
+    #[arg(long)]
+    pub record: bool,
+
+    /// Instead of running in real time, replay this recording through the
+    /// scenario as fast as possible (at the recorded rate; --rate is
+    /// ignored) and write force.csv.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["device", "record"])]
+    pub replay: Option<PathBuf>,
+
+    /// Relaxation iterations per tick at most (the tick's work budget;
+    /// default: the scenario's `max_iterations`, capped at 25).
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+
+    /// Scene position of the device origin for a udp device (m), as X,Y,Z
+    /// (default: the first point of the scenario's tool path, or just above
+    /// the top centre of the model).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    pub offset: Option<String>,
+
+    /// Spin this long before each deadline instead of sleeping (us).
+    #[arg(long, default_value_t = 150.0, value_name = "US")]
+    pub spin_us: f64,
+
+    /// Do not ask for real-time priority (SCHED_FIFO) or lock memory.
+    #[arg(long)]
+    pub no_rt: bool,
+
+    /// Pin the haptic thread: `auto` (only with 4+ cores), `off`, or a core number.
+    #[arg(long, default_value = "auto", value_name = "CORE")]
+    pub pin: String,
+
+    /// No live status line, no summary.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// What a scenario gives the runtime.
+pub struct Prepared {
+    /// The simulation.
+    pub sim: Box<dyn Simulation>,
+    /// The scripted path of the scenario's tool, if any.
+    pub path: Option<Trajectory>,
+    /// Device limits.
+    pub spec: hapticell_rt::device::DeviceSpec,
+    /// A default scene offset for device frames centred on zero (m).
+    pub offset_m: [f64; 3],
+    /// Short name.
+    pub label: String,
+}
+
+/// A scene from a network: tool of `radius_m`, device preset `device`,
+/// at most `iterations` relaxation iterations per tick.
+pub fn make_scene<T: Real>(
+    cnn: Cnn<T>,
+    radius_m: f64,
+    device: &str,
+    iterations: usize,
+    offset_m: [f64; 3],
+    label: &str,
+) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
+    let mut cfg = SceneConfig::new(radius_m);
+    cfg.device = haptics::DeviceSpec::preset(device).unwrap_or_else(haptics::DeviceSpec::falcon);
+    cfg.solve.max_iterations = iterations.max(1);
+    cfg.pipeline.scene_offset_m = offset_m;
+    let spec = spec_from_core(&cfg.device);
+    let scene = HapticScene::new(cnn, cfg).context("cannot set up the haptic scene")?;
+    Ok((Box::new(SceneSim::new(scene, label)), spec))
+}
+
+fn parse_vec3(s: &str) -> Result<[f64; 3]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--offset {s:?}: expected X,Y,Z in metres"))?;
+    if v.len() != 3 || !v.iter().all(|x| x.is_finite()) {
+        bail!("--offset {s:?}: expected three finite numbers X,Y,Z in metres");
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
+    let sc = Scenario::load(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model = Model::build(&sc).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cnn = model.cnn;
+    let (radius, device, path) = match &sc.tool {
+        Some(t) => (
+            t.item.radius_m,
+            t.item.device.clone(),
+            Some(Trajectory::from_keyframes(&t.item.path).context("the scenario's tool path")?),
+        ),
+        None => (0.01, "falcon".to_string(), None),
+    };
+    let h = cnn.grid().spacing_m();
+    let offset_m = match (&args.offset, &path) {
+        (Some(s), _) => parse_vec3(s)?,
+        (None, Some(p)) => p.sample(0.0).0,
+        (None, None) => top_centre(&cnn, radius + 0.5 * h),
+    };
+    let iterations = args
+        .iterations
+        .unwrap_or(model.options.max_iterations.min(25));
+    let label = args
+        .scenario
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    let (sim, spec) = make_scene(
+        cnn,
+        radius,
+        &device,
+        iterations,
+        if udp { offset_m } else { [0.0; 3] },
+        &label,
+    )?;
+    Ok(Prepared {
+        sim,
+        path,
+        spec,
+        offset_m,
+        label,
+    })
+}
+
+/// The point `above_m` over the centre of the model's top (m).
+pub fn top_centre<T: Real>(cnn: &Cnn<T>, above_m: f64) -> [f64; 3] {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for n in cnn.cells() {
+        let p = cnn.position(n);
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    [
+        0.5 * (lo[0] + hi[0]),
+        0.5 * (lo[1] + hi[1]),
+        hi[2] + above_m,
+    ]
+}
+
+/// Creates `dir` or checks it is empty (unless `force`).
+pub fn prepare_out_dir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            bail!("output {} exists and is not a folder", dir.display());
+        }
+        let non_empty = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot read output folder {}", dir.display()))?
+            .next()
+            .is_some();
+        if non_empty && !force {
+            bail!(
+                "output folder {} is not empty: pass --force to write into it, or choose another with --out",
+                dir.display()
+            );
+        }
+    } else {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_sigint(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
+
+fn install_sigint() {
+    let handler: extern "C" fn(libc::c_int) = on_sigint;
+    // SAFETY: the handler only stores to an atomic, which is
+    // async-signal-safe; `signal` is given a valid function pointer.
+    unsafe {
+        libc::signal(libc::SIGINT, handler as libc::sighandler_t);
+    }
+}
+
+/// How a real-time run is set up, shared with `demo`.
+pub struct LiveRun {
+    /// The simulation.
+    pub sim: Box<dyn Simulation>,
+    /// The device.
+    pub device: Box<dyn Device>,
+    /// Rate (Hz).
+    pub rate_hz: f64,
+    /// Duration (s), `None` until Ctrl-C.
+    pub duration_s: Option<f64>,
+    /// Output folder (prepared).
+    pub out: PathBuf,
+    /// Record to `out/session.hcrec`.
+    pub record: bool,
+    /// Device limits.
+    pub spec: hapticell_rt::device::DeviceSpec,
+    /// Spin before each deadline (us).
+    pub spin_us: f64,
+    /// Real-time priority and pinning.
+    pub rt: RtPolicy,
+    /// Show the status line.
+    pub quiet: bool,
+    /// Extra entries for stats.json.
+    pub extra: Vec<(String, Value)>,
+}
+
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Runs the loop, shows the status line, writes stats.json (force.csv is
+/// written by the runtime) and returns the report.
+pub fn live(run: LiveRun) -> Result<RunReport> {
+    let cfg = RunConfig {
+        rate_hz: run.rate_hz,
+        duration_s: run.duration_s,
+        spin_us: run.spin_us,
+        safety: SafetyConfig {
+            max_force_n: run.spec.max_force_n,
+            ..SafetyConfig::default()
+        },
+        rt: run.rt,
+        force_csv: Some(run.out.join("force.csv")),
+        record: run.record.then(|| run.out.join("session.hcrec")),
+        ..RunConfig::default()
+    };
+    if cfg.record.as_ref().is_some_and(|p| p.exists()) {
+        std::fs::remove_file(cfg.record.as_ref().expect("some"))
+            .context("cannot replace the old session.hcrec")?;
+    }
+    let load_start = load_average();
+    install_sigint();
+    let mut running =
+        runtime::start(run.sim, run.device, cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ctl = running.control();
+    let tty = !run.quiet && std::io::stderr().is_terminal();
+    while !running.is_finished() {
+        std::thread::sleep(Duration::from_millis(100));
+        if INTERRUPTED.load(Ordering::Relaxed) {
+            ctl.stop();
+        }
+        if tty {
+            let s = running.tool();
+            let f = s.force_n;
+            let fm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+            let state = if s.status & protocol::STATUS_TRIPPED != 0 {
+                "TRIPPED"
+            } else if s.status & protocol::STATUS_SILENT != 0 {
+                "silent"
+            } else if s.contact {
+                "contact"
+            } else {
+                "free"
+            };
+            eprint!(
+                "\r t {:7.2} s  ticks {:8}  |f| {:6.3} N  {:7}  gain {:4.2}  tick {:7.1} us  overruns {:5}   ",
+                s.t_s, s.ticks, fm, state, s.gain, s.compute_us, s.overruns
+            );
+        }
+    }
+    if tty {
+        eprintln!();
+    }
+    let (report, _sim) = running.join().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut v = serde_json::to_value(&report).context("cannot encode stats")?;
+    if let Value::Object(m) = &mut v {
+        m.insert(
+            "machine".into(),
+            json!({
+                "cpus": std::thread::available_parallelism().map_or(0, |n| n.get()),
+                "load_average_1m_start": load_start,
+                "load_average_1m_end": load_average(),
+            }),
+        );
+        for (k, x) in run.extra {
+            m.insert(k, x);
+        }
+    }
+    runtime::write_json_atomic(&run.out.join("stats.json"), &v)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if !run.quiet {
+        print_summary(&report, &run.out);
+    }
+    Ok(report)
+}
+
+/// Prints the stats in a few lines.
+pub fn print_summary(r: &RunReport, out: &Path) {
+    println!(
+        "{} ticks at {:.3} Hz (target {} Hz) on {} nodes, device {}",
+        r.ticks, r.achieved_hz, r.rate_hz, r.nodes, r.device
+    );
+    println!(
+        "period  us: p50 {:8.1}  p99 {:8.1}  max {:8.1}",
+        r.period_us.p50, r.period_us.p99, r.period_us.max
+    );
+    println!(
+        "compute us: p50 {:8.1}  p99 {:8.1}  max {:8.1}",
+        r.compute_us.p50, r.compute_us.p99, r.compute_us.max
+    );
+    println!(
+        "overruns: {} ({} compute, {} scheduler stalls); late starts {}; skipped slots {}",
+        r.overruns,
+        r.overrun_causes.compute,
+        r.overrun_causes.scheduler,
+        r.late_starts,
+        r.skipped_slots
+    );
+    println!(
+        "max force {:.3} N; scheduler {}{}",
+        r.max_force_n,
+        r.realtime.scheduler,
+        r.realtime
+            .pinned_core
+            .map_or(String::new(), |c| format!(", pinned to core {c}"))
+    );
+    for note in &r.realtime.notes {
+        println!("note: {note}");
+    }
+    if let Some(why) = &r.watchdog.reason_at_end {
+        println!("force off at the end: {why}");
+    }
+    for e in r.watchdog.events.iter().take(10) {
+        println!("watchdog at t = {:.3} s: {}", e.t_s, e.kind.describe());
+    }
+    println!("wrote {}", out.display());
+}
+
+fn rt_policy(args_no_rt: bool, pin: &str) -> Result<RtPolicy> {
+    let pin = match pin {
+        "auto" => PinPolicy::Auto,
+        "off" | "none" => PinPolicy::Off,
+        s => PinPolicy::Core(
+            s.parse()
+                .with_context(|| format!("--pin {s:?}: expected auto, off or a core number"))?,
+        ),
+    };
+    Ok(RtPolicy {
+        fifo_priority: (!args_no_rt).then_some(80),
+        pin,
+        lock_memory: !args_no_rt,
+    })
+}
 
 /// Runs `hapticell run`.
-pub fn run(_args: RunArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`hapticell run` is not available in this build yet (issue 6)")
+pub fn run(args: RunArgs) -> Result<()> {
+    let out = args.out.clone().unwrap_or_else(|| {
+        let stem = args
+            .scenario
+            .file_stem()
+            .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+        PathBuf::from("hapticell-out").join(format!("{stem}-run"))
+    });
+    if !(args.rate.is_finite() && (100.0..=10_000.0).contains(&args.rate)) {
+        bail!("--rate {} Hz is out of range: use 100 to 10000", args.rate);
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    if let Some(rec) = &args.replay {
+        return replay_run(&args, rec, &out);
+    }
+    let (kind, rest) = match &args.device {
+        None => ("tool", ""),
+        Some(s) => match s.split_once(':') {
+            Some((k, r)) => (k, r),
+            None => (s.as_str(), ""),
+        },
+    };
+    let udp = kind == "udp";
+    if !matches!(kind, "tool" | "scripted" | "udp") {
+        bail!(
+            "--device {:?}: unknown device; use scripted:FILE or udp:ADDR",
+            args.device.as_deref().unwrap_or("")
+        );
+    }
+    let rt = rt_policy(args.no_rt, &args.pin)?;
+    let prep = prepare(&args, udp)?;
+    let (device, duration): (Box<dyn Device>, Option<f64>) = match kind {
+        "tool" => {
+            let Some(path) = prep.path.clone() else {
+                bail!(
+                    "{} has no [tool] path: give --device scripted:FILE or --device udp:ADDR",
+                    args.scenario.display()
+                );
+            };
+            let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
+            (
+                Box::new(ScriptedDevice::new(path, prep.spec.clone(), "[tool].path")),
+                Some(d),
+            )
+        }
+        "scripted" => {
+            if rest.is_empty() {
+                bail!("--device scripted: give the trajectory file, scripted:FILE");
+            }
+            let path = Trajectory::load(Path::new(rest)).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
+            (
+                Box::new(ScriptedDevice::new(path, prep.spec.clone(), rest)),
+                Some(d),
+            )
+        }
+        _ => {
+            let bind: SocketAddr = if rest.is_empty() {
+                SocketAddr::from(([127, 0, 0, 1], protocol::DEFAULT_PORT))
+            } else {
+                rest.parse().with_context(|| {
+                    format!("--device udp:{rest}: expected an address HOST:PORT")
+                })?
+            };
+            let dev = UdpDevice::bind(UdpConfig {
+                bind,
+                spec: prep.spec.clone(),
+                ..UdpConfig::default()
+            })
+            .with_context(|| format!("cannot bind udp:{bind}"))?;
+            if !args.quiet {
+                eprintln!(
+                    "listening on udp:{} (device origin at scene {:?} m); Ctrl-C to stop",
+                    dev.local_addr().map_or(bind, |a| a),
+                    prep.offset_m
+                );
+            }
+            (Box::new(dev), args.duration)
+        }
+    };
+    prepare_out_dir(&out, args.force)?;
+    live(LiveRun {
+        sim: prep.sim,
+        device,
+        rate_hz: args.rate,
+        duration_s: duration,
+        out,
+        record: args.record,
+        spec: prep.spec,
+        spin_us: args.spin_us,
+        rt,
+        quiet: args.quiet,
+        extra: vec![
+            (
+                "scenario".into(),
+                json!(args.scenario.display().to_string()),
+            ),
+            ("label".into(), json!(prep.label)),
+        ],
+    })?;
+    Ok(())
+}
+
+fn replay_run(args: &RunArgs, rec_path: &Path, out: &Path) -> Result<()> {
+    let rec = Recording::read(rec_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let prep = prepare(args, false)?;
+    if prep.sim.nodes() as u64 != rec.header.nodes {
+        bail!(
+            "{} was recorded on {} nodes but {} builds {}: replay needs the same scenario",
+            rec_path.display(),
+            rec.header.nodes,
+            args.scenario.display(),
+            prep.sim.nodes()
+        );
+    }
+    prepare_out_dir(out, args.force)?;
+    let fin = out.join("force.csv");
+    let tmp = out.join("force.csv.tmp");
+    let f =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let (summary, w) = record::replay(prep.sim, &rec, std::io::BufWriter::new(f))
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    let f = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    f.sync_all().ok();
+    std::fs::rename(&tmp, &fin).with_context(|| format!("cannot write {}", fin.display()))?;
+    if !args.quiet {
+        println!(
+            "replayed {} ticks of {} ({} bytes after the last complete record ignored); max force {:.3} N; wrote {}",
+            summary.ticks,
+            rec_path.display(),
+            rec.ignored_bytes,
+            summary.max_force_n,
+            fin.display()
+        );
+    }
+    Ok(())
 }

@@ -1,0 +1,297 @@
+//! `hapticell run` and `hapticell demo` end to end, through the binary:
+//! outputs and their formats, refusals, record and replay. Timing is not
+//! asserted here (the machine is shared); see docs/runtime.md for the
+//! measured numbers.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hapticell"))
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hc-cli-run-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The paper's cube pressed by a sphere for `seconds`.
+fn cube_scenario(dir: &Path, seconds: f64) -> PathBuf {
+    let p = dir.join("cube.toml");
+    let s = seconds;
+    std::fs::write(
+        &p,
+        format!(
+            r#"
+[material]
+lambda = 5586.0
+mu = 620.0
+density = 1000.0
+viscosity = 100.0
+[domain]
+box = {{ min = [0.0, 0.0, 0.0], max = [1.0, 1.0, 0.5] }}
+spacing = 0.1
+[[fixed]]
+box = {{ min = [-1.0, -1.0, -1.0], max = [2.0, 2.0, 0.0] }}
+[tool]
+radius = 0.05
+path = [[0.0, 0.5, 0.5, 0.61], [{a}, 0.5, 0.5, 0.57], [{b}, 0.5, 0.5, 0.61]]
+[solve]
+kind = "dynamic"
+dt = 0.001
+duration = {s}
+output_every = 0.01
+tolerance = 1e-6
+"#,
+            a = s * 0.5,
+            b = s
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "failed: {}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn one_line_error(o: &Output) -> String {
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr).trim().to_string();
+    assert_eq!(e.lines().count(), 1, "one line: {e}");
+    assert!(e.starts_with("error: "), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    e
+}
+
+fn stats(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("stats.json")).unwrap()).unwrap()
+}
+
+fn force_rows(dir: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(dir.join("force.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,x,y,z,fx,fy,fz,contact"));
+    lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn run_writes_stats_and_force_csv() {
+    let d = tmp("basic");
+    let sc = cube_scenario(&d, 1.0);
+    let out = d.join("out");
+    let o = bin()
+        .args(["run", sc.to_str().unwrap(), "--rate", "300", "--out"])
+        .arg(&out)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    ok(&o);
+    let s = stats(&out);
+    assert_eq!(s["rate_hz"], 300.0);
+    assert_eq!(s["ticks"], 300);
+    assert_eq!(s["nodes"], 726);
+    for k in ["period_us", "compute_us"] {
+        for q in ["p50", "p99", "max"] {
+            assert!(s[k][q].as_f64().unwrap() > 0.0, "{k}.{q}");
+        }
+    }
+    let achieved = s["achieved_hz"].as_f64().unwrap();
+    assert!(achieved > 100.0 && achieved < 400.0, "{achieved}");
+    assert!(s["overruns"].as_u64().is_some());
+    assert!(s["overrun_causes"]["scheduler"].as_u64().is_some());
+    assert!(s["realtime"]["scheduler"].is_string());
+    let rows = force_rows(&out);
+    assert_eq!(rows.len(), 300);
+    // The tool follows the path and touches the cube on the way down.
+    assert!((rows[0][3] - 0.61).abs() < 1e-12);
+    assert!(rows.iter().any(|r| r[7] == 1.0), "contact");
+    let fz_max = rows.iter().map(|r| r[6]).fold(f64::MIN, f64::max);
+    assert!(fz_max > 0.0, "the cube pushes the tool up: {fz_max}");
+    assert!(
+        rows.iter()
+            .all(|r| r[4..7].iter().all(|f| f.is_finite() && f.abs() <= 8.9))
+    );
+
+    // A non-empty folder is refused without --force, and the error says so.
+    let o = bin()
+        .args(["run", sc.to_str().unwrap(), "--duration", "0.1", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let e = one_line_error(&o);
+    assert!(e.contains("not empty") && e.contains("--force"), "{e}");
+    let o = bin()
+        .args([
+            "run",
+            sc.to_str().unwrap(),
+            "--duration",
+            "0.1",
+            "--force",
+            "-q",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(&o);
+    assert_eq!(stats(&out)["ticks"], 100);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn record_then_replay_gives_identical_force_csv() {
+    let d = tmp("replay");
+    let sc = cube_scenario(&d, 0.6);
+    let a = d.join("a");
+    let o = bin()
+        .args(["run", sc.to_str().unwrap(), "--record", "-q", "--out"])
+        .arg(&a)
+        .output()
+        .unwrap();
+    ok(&o);
+    assert!(a.join("session.hcrec").exists());
+    let b = d.join("b");
+    let o = bin()
+        .args(["run", sc.to_str().unwrap(), "-q", "--replay"])
+        .arg(a.join("session.hcrec"))
+        .arg("--out")
+        .arg(&b)
+        .output()
+        .unwrap();
+    ok(&o);
+    let fa = std::fs::read(a.join("force.csv")).unwrap();
+    let fb = std::fs::read(b.join("force.csv")).unwrap();
+    assert!(fa.len() > 1000);
+    assert!(fa == fb, "replayed force.csv differs");
+    // Replaying on another model is refused.
+    let other = d.join("other.toml");
+    let text = std::fs::read_to_string(&sc)
+        .unwrap()
+        .replace("spacing = 0.1", "spacing = 0.125");
+    std::fs::write(&other, text).unwrap();
+    let o = bin()
+        .args(["run", other.to_str().unwrap(), "--replay"])
+        .arg(a.join("session.hcrec"))
+        .arg("--out")
+        .arg(d.join("c"))
+        .output()
+        .unwrap();
+    assert!(one_line_error(&o).contains("nodes"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn bad_input_is_one_line_errors() {
+    let d = tmp("bad");
+    let sc = cube_scenario(&d, 0.5);
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--device", "serial:/dev/x"], "unknown device"),
+        (vec!["--rate", "50"], "out of range"),
+        (vec!["--rate", "nan"], "out of range"),
+        (vec!["--duration", "-1"], "positive"),
+        (vec!["--device", "scripted:/nonexistent.csv"], "cannot read"),
+        (vec!["--device", "udp:not-an-address"], "address"),
+        (vec!["--pin", "x"], "--pin"),
+    ];
+    for (extra, want) in cases {
+        let o = bin()
+            .arg("run")
+            .arg(&sc)
+            .args(&extra)
+            .arg("--out")
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        let e = one_line_error(&o);
+        assert!(e.contains(want), "{extra:?}: {e}");
+    }
+    let o = bin()
+        .args(["run", "/nonexistent/s.toml", "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    one_line_error(&o);
+    // A bad trajectory file names the line.
+    let traj = d.join("t.csv");
+    std::fs::write(&traj, "t,x,y,z\n0,0,0,0\n1,0,0\n").unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(&sc)
+        .arg("--device")
+        .arg(format!("scripted:{}", traj.display()))
+        .arg("--out")
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert!(one_line_error(&o).contains("line 3"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn scripted_device_file_drives_the_run() {
+    let d = tmp("scripted");
+    let sc = cube_scenario(&d, 0.5);
+    let traj = d.join("press.csv");
+    std::fs::write(&traj, "t,x,y,z\n0,0.5,0.5,0.65\n0.4,0.5,0.5,0.58\n").unwrap();
+    let out = d.join("o");
+    let o = bin()
+        .arg("run")
+        .arg(&sc)
+        .arg("--device")
+        .arg(format!("scripted:{}", traj.display()))
+        .args(["--rate", "500", "-q", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(&o);
+    let rows = force_rows(&out);
+    assert_eq!(
+        rows.len(),
+        200,
+        "duration = the path's end, 0.4 s at 500 Hz"
+    );
+    assert!(
+        (rows[100][3] - (0.65 - 0.07 * 0.5)).abs() < 1e-9,
+        "{:?}",
+        rows[100]
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn demo_runs_headless_and_falls_back_without_a_viewer() {
+    let d = tmp("demo");
+    let out = d.join("out");
+    let o = bin()
+        .args(["demo", "--duration", "0.5", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("viewer is not available"), "{err}");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("ticks at"), "prints the stats: {text}");
+    let s = stats(&out);
+    assert_eq!(s["ticks"], 500);
+    assert!(s["nodes"].as_u64().unwrap() > 100);
+    assert_eq!(force_rows(&out).len(), 500);
+    // Again into the same folder: refused without --force.
+    let o = bin()
+        .args(["demo", "--headless", "--duration", "0.2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(one_line_error(&o).contains("--force"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
