@@ -51,11 +51,11 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
     let mut scene = HapticScene::new(cnn, cfg).unwrap();
     let e_star = E / (1.0 - NU * NU);
     let mut out = Vec::new();
-    // Depth increments of R / 20 (0.4 h at R = 8 h), the ratios among them.
-    let increments = (ratios.iter().cloned().fold(0.0, f64::max) * 20.0).round() as usize;
+    // Depth increments of R / 10 (0.8 h at R = 8 h): the ratios themselves.
+    let increments = (ratios.iter().cloned().fold(0.0, f64::max) * 10.0).round() as usize;
     let (mut solves, mut iterations) = (0, 0);
     for k in 1..=increments {
-        let d = k as f64 * r / 20.0;
+        let d = k as f64 * r / 10.0;
         let center = [0.0, 0.0, top + r - d];
         let mut force = 0.0;
         // Iterate the active set at this depth until no cell is engaged
@@ -70,7 +70,7 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
                 break;
             }
         }
-        if ratios.iter().any(|&q| (q * 20.0 - k as f64).abs() < 1e-9) {
+        if ratios.iter().any(|&q| (q * 10.0 - k as f64).abs() < 1e-9) {
             let hertz = 4.0 / 3.0 * e_star * r.sqrt() * d.powf(1.5);
             out.push((d / r, force, (force - hertz) / hertz));
         }

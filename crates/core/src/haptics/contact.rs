@@ -56,6 +56,8 @@ pub struct Held {
     pub rest_m: [f64; 3],
     /// The components the contact holds.
     pub comps: Components,
+    /// The displacement the contact prescribes for them (m).
+    pub target_m: [f64; 3],
 }
 
 /// What resolving the contacts after a step gave.
@@ -141,11 +143,12 @@ impl ContactSet {
     /// Moves every held cell onto the contact sphere `(c, r_c)` (m): the
     /// constraint of the coming step.
     pub fn carry<T: Real>(&mut self, cnn: &mut Cnn<T>, c: [f64; 3], r_c: f64) {
-        for h in &self.held {
+        for h in &mut self.held {
             let u = cnn.displacement(h.node);
             let q = add(h.rest_m, u);
             let target = project_to_sphere(q, c, r_c, outward(h.rest_m, c));
-            cnn.fix(h.node, h.comps, sub(target, h.rest_m));
+            h.target_m = sub(target, h.rest_m);
+            cnn.fix(h.node, h.comps, h.target_m);
         }
     }
 
@@ -175,12 +178,14 @@ impl ContactSet {
             return false;
         }
         let target = project_to_sphere(q, c, r_c, outward(rest_m, c));
-        cnn.fix(n, comps, sub(target, rest_m));
+        let target_m = sub(target, rest_m);
+        cnn.fix(n, comps, target_m);
         self.is_held[n.index()] = true;
         self.held.push(Held {
             node: n,
             rest_m,
             comps,
+            target_m,
         });
         true
     }
@@ -224,6 +229,21 @@ impl ContactSet {
         }
         out.held = self.held.len();
         out
+    }
+
+    /// Moves the held cells' displacements to their prescribed values at
+    /// once (what the next step would do), without a step: a kinematic
+    /// update for [`crate::haptics::HapticScene::tick_without_physics`].
+    pub fn apply_targets<T: Real>(&self, cnn: &mut Cnn<T>) {
+        for h in &self.held {
+            let mut u = cnn.displacement(h.node);
+            for (a, ua) in u.iter_mut().enumerate() {
+                if h.comps.has(a) {
+                    *ua = h.target_m[a];
+                }
+            }
+            cnn.set_displacement(h.node, u);
+        }
     }
 
     /// Releases every held cell (their scenario constraints stay).

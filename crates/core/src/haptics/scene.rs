@@ -406,8 +406,9 @@ impl<T: Real> HapticScene<T> {
     }
 
     /// A tick without stepping the network: collision, contact and force
-    /// only (the reactions are those of the current state). For benchmarks
-    /// of the contact path and tests of the contact logic.
+    /// only. The held cells are moved onto the tool at once (kinematically,
+    /// [`ContactSet::apply_targets`]) and the reactions are those of that
+    /// state. For benchmarks of the contact path.
     pub fn tick_without_physics(&mut self, device_position_m: [f64; 3], dt_s: f64) -> TickOutput {
         self.run_tick(device_position_m, dt_s, false)
     }
@@ -469,7 +470,9 @@ impl<T: Real> HapticScene<T> {
             Some(InjectedFault::NanForce) => self.injected = Some(InjectedFault::NanForce),
             None => {}
         }
-        if physics {
+        if !physics {
+            self.contacts.apply_targets(&mut self.cnn);
+        } else {
             out.solve = match self.config.mode {
                 StepMode::Dynamic => self.cnn.step(dt_s, &self.config.solve),
                 StepMode::QuasiStatic => self.cnn.solve_static(&self.config.solve),
