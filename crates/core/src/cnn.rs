@@ -561,8 +561,9 @@ impl<T: Real> Cnn<T> {
     /// history (BDF2 resumes after it). Call it after a discontinuous
     /// change of the loads (a step load, a release) when the transient
     /// matters; without it the first BDF2 step after the jump is about as
-    /// accurate as a backward Euler step of `2 dt / 3` (3% of the final
-    /// creep strain at `dt = tau / 10`, see `docs/validation.md`).
+    /// accurate as a backward Euler step of `2 dt / 3` (a recovery error of
+    /// 4.1% of the creep strain at `dt = tau / 10` against 0.52% with the
+    /// restart, see `docs/validation.md`).
     pub fn restart_history(&mut self) {
         self.restart = true;
     }

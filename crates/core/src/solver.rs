@@ -24,8 +24,15 @@
 //! The matrix on the left is the feedback template of the step's network;
 //! the history terms on the right are its control template `B` applied to
 //! the inputs `(u_n, u_(n-1), v_n, v_(n-1))`, plus the external force: the
-//! bias. The first step starts from rest history (`u_(-1) = u_0`,
-//! `v_(-1) = v_0`). Each step relaxes warm-started from the last solution.
+//! bias. The first step (after [`Cnn::new`], [`Cnn::reset`] or
+//! [`Cnn::restart_history`]) is a backward Euler step, the same system with
+//! `(1/dt, 1/dt^2)` for `(3/(2 dt), 9/(4 dt^2))` and `u_n`, `v_n` for the
+//! bars. Each step relaxes warm-started from the extrapolation
+//! `u_n + dt (3 v_n - v_(n-1)) / 2`.
+//!
+//! For the `fd` templates the operator is not symmetric (central-difference
+//! rows meet element rows near the surface), so [`Method::Cg`] runs
+//! BiCGStab with the same preconditioner there.
 
 use crate::cnn::Cnn;
 use crate::kernel::{self, Operator};
@@ -110,8 +117,10 @@ impl<T: Real> Cnn<T> {
     /// The first step after [`Cnn::new`], [`Cnn::reset`] or
     /// [`Cnn::restart_history`] is a backward Euler (BDF1) step, which needs
     /// no history: BDF2 assumes the solution is smooth across the last two
-    /// levels, and a step load breaks that (started from rest with BDF2, the
-    /// first step of a creep test is 3% off at `dt = tau / 10`, BE is 0.4%).
+    /// levels, and a step load breaks that: at `dt = tau / 10` the first
+    /// BDF2 step of a creep test from rest is 3.3% of the final strain off
+    /// (by hand), a BE step 0.4%; the measured creep curve with the BE
+    /// start stays within 0.52% (`docs/validation.md`).
     ///
     /// Each step is relaxed warm-started from an extrapolation of the last
     /// levels, `u_n + dt (3 v_n - v_(n-1)) / 2`, at the free components.
