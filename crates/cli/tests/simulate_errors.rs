@@ -29,7 +29,9 @@ at = [0.2, 0.2, 0.2]
 "#;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("simulate_errors").join(name);
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("simulate_errors")
+        .join(name);
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -213,7 +215,9 @@ fn malformed_scenarios_give_one_line_errors() {
         ok &= !stderr.contains("panicked") && !stderr.contains("RUST_BACKTRACE");
         ok &= !out_dir.exists();
         if !ok {
-            failures.push(format!("{name}: exit {code:?}, stderr {stderr:?}, expected {expect:?}"));
+            failures.push(format!(
+                "{name}: exit {code:?}, stderr {stderr:?}, expected {expect:?}"
+            ));
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -231,7 +235,10 @@ fn missing_scenario_file_is_an_error() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("nothing-here.toml") && stderr.contains("cannot read"), "{stderr}");
+    assert!(
+        stderr.contains("nothing-here.toml") && stderr.contains("cannot read"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -250,10 +257,24 @@ fn the_base_scenario_is_valid() {
 
 #[test]
 fn help_explains_every_option_with_units() {
-    let o = Command::new(BIN).args(["simulate", "--help"]).output().unwrap();
+    let o = Command::new(BIN)
+        .args(["simulate", "--help"])
+        .output()
+        .unwrap();
     assert!(o.status.success());
     let help = String::from_utf8_lossy(&o.stdout);
-    for needle in ["--out", "--force", "--check", "--no-vtk", "--no-plots", "--quiet", "in m", "in s", "in N", "Pa"] {
+    for needle in [
+        "--out",
+        "--force",
+        "--check",
+        "--no-vtk",
+        "--no-plots",
+        "--quiet",
+        "in m",
+        "in s",
+        "in N",
+        "Pa",
+    ] {
         assert!(help.contains(needle), "`{needle}` missing from:\n{help}");
     }
 }

@@ -224,16 +224,30 @@ fn example_outputs_match_the_engine() {
             worst = worst.max((disp[3 * i + a] - ue[a]).abs());
         }
     }
-    assert!(worst < 1e-15, "vtu displacement differs from the engine by {worst}");
+    assert!(
+        worst < 1e-15,
+        "vtu displacement differs from the engine by {worst}"
+    );
     // Every hexahedron is a cube of edge h with its corners in VTK order.
     for c in 0..500 {
         let q: Vec<[f64; 3]> = (0..8)
             .map(|k| vtu.points[vtu.connectivity[8 * c + k] as usize])
             .collect();
-        let e = [(0, 1, 0), (0, 3, 1), (0, 4, 2), (1, 2, 1), (4, 5, 0), (6, 7, 0)];
+        let e = [
+            (0, 1, 0),
+            (0, 3, 1),
+            (0, 4, 2),
+            (1, 2, 1),
+            (4, 5, 0),
+            (6, 7, 0),
+        ];
         for (a, b, axis) in e {
             let d: f64 = (0..3).map(|i| (q[b][i] - q[a][i]).abs()).sum();
-            assert!((d - 0.1).abs() < 1e-9 && (q[b][axis] - q[a][axis] - 0.1).abs() < 1e-9 || (q[a][axis] - q[b][axis] - 0.1).abs() < 1e-9, "cube {c}: {q:?}");
+            assert!(
+                (d - 0.1).abs() < 1e-9 && (q[b][axis] - q[a][axis] - 0.1).abs() < 1e-9
+                    || (q[a][axis] - q[b][axis] - 0.1).abs() < 1e-9,
+                "cube {c}: {q:?}"
+            );
         }
     }
     // Strain and stress cell data: the centre gradient of the trilinear
@@ -244,7 +258,9 @@ fn example_outputs_match_the_engine() {
     let m = Material::from_lame(5586.0, 620.0, 1000.0, 100.0).unwrap();
     let mut max_vm = 0.0f64;
     for c in 0..500 {
-        let ids: Vec<usize> = (0..8).map(|k| vtu.connectivity[8 * c + k] as usize).collect();
+        let ids: Vec<usize> = (0..8)
+            .map(|k| vtu.connectivity[8 * c + k] as usize)
+            .collect();
         let lo = vtu.points[ids[0]];
         let mut grad = [[0.0; 3]; 3];
         for &pi in &ids {
@@ -269,7 +285,10 @@ fn example_outputs_match_the_engine() {
         max_vm = max_vm.max(vtu.cell["von_mises_stress"].1[c]);
     }
     assert!(max_vm > 0.0);
-    assert_eq!(vtu.point["fixed"].1.iter().filter(|&&x| x == 7.0).count(), 121);
+    assert_eq!(
+        vtu.point["fixed"].1.iter().filter(|&&x| x == 7.0).count(),
+        121
+    );
 
     // A PNG plot of the probes.
     let png = std::fs::read(out.join("probes.png")).unwrap();
@@ -279,8 +298,15 @@ fn example_outputs_match_the_engine() {
     let again = simulate(&repo().join("scenarios/example.toml"), &out, &[]);
     assert_eq!(again.status.code(), Some(1));
     let err = String::from_utf8_lossy(&again.stderr);
-    assert!(err.contains("not empty") && err.contains("--force"), "{err}");
-    ok(&simulate(&repo().join("scenarios/example.toml"), &out, &["--force", "-q"]));
+    assert!(
+        err.contains("not empty") && err.contains("--force"),
+        "{err}"
+    );
+    ok(&simulate(
+        &repo().join("scenarios/example.toml"),
+        &out,
+        &["--force", "-q"],
+    ));
     // No temporary files left behind by the atomic writes.
     for e in std::fs::read_dir(&out).unwrap() {
         let name = e.unwrap().file_name().to_string_lossy().into_owned();
@@ -291,7 +317,11 @@ fn example_outputs_match_the_engine() {
 #[test]
 fn elastic_cube_matches_the_engine() {
     let out = tmp("elastic-cube");
-    ok(&simulate(&repo().join("scenarios/paper/elastic-cube.toml"), &out, &["--no-plots"]));
+    ok(&simulate(
+        &repo().join("scenarios/paper/elastic-cube.toml"),
+        &out,
+        &["--no-plots"],
+    ));
     let s = json(&out.join("summary.json"));
     assert_eq!(s["templates"], "fd");
     assert_eq!(s["solve"]["method"], "jacobi");
@@ -352,9 +382,16 @@ fn elastic_cube_matches_the_engine() {
     let n = vtu
         .points
         .iter()
-        .position(|p| (p[0] - 0.5).abs() < 1e-9 && (p[1] - 0.5).abs() < 1e-9 && (p[2] - 0.5).abs() < 1e-9)
+        .position(|p| {
+            (p[0] - 0.5).abs() < 1e-9 && (p[1] - 0.5).abs() < 1e-9 && (p[2] - 0.5).abs() < 1e-9
+        })
         .unwrap();
-    assert!(close(vtu.point["displacement"].1[3 * n + 2], cnn.displacement(top)[2], 1e-8, 0.0));
+    assert!(close(
+        vtu.point["displacement"].1[3 * n + 2],
+        cnn.displacement(top)[2],
+        1e-8,
+        0.0
+    ));
 }
 
 /// A dynamic run: a traction on the top switched on at 0.05 s and off at
@@ -422,7 +459,10 @@ at = [0.2, 0.2, 0.2]
         ([0.0, 2.0, 0.0], Components::X),
     ];
     for (max, c) in fixes {
-        for n in cnn.cells_in(&Region::Box { min: [-1.0; 3], max }) {
+        for n in cnn.cells_in(&Region::Box {
+            min: [-1.0; 3],
+            max,
+        }) {
             cnn.fix(n, c, [0.0; 3]);
         }
     }
@@ -460,7 +500,10 @@ at = [0.2, 0.2, 0.2]
     for (row, (t, u)) in rows.iter().zip(&expect) {
         assert!(close(f(&row[0]), *t, 1e-12, 1e-12));
         for a in 0..3 {
-            assert!(close(f(&row[2 + a]), u[a], 1e-8, 1e-14), "t = {t}: {row:?} vs {u:?}");
+            assert!(
+                close(f(&row[2 + a]), u[a], 1e-8, 1e-14),
+                "t = {t}: {row:?} vs {u:?}"
+            );
         }
     }
     // Pushed down while the traction acts.
@@ -512,12 +555,100 @@ fn region_material_makes_a_stiffer_inclusion() {
     .unwrap();
     ok(&simulate(&soft, &dir.join("soft"), &["--no-plots", "-q"]));
     ok(&simulate(&hard, &dir.join("hard"), &["--no-plots", "-q"]));
-    let us = json(&dir.join("soft/summary.json"))["max_displacement"].as_f64().unwrap();
-    let uh = json(&dir.join("hard/summary.json"))["max_displacement"].as_f64().unwrap();
-    assert!(uh < 0.9 * us, "a stiff inclusion under the load: {uh} vs {us}");
+    let us = json(&dir.join("soft/summary.json"))["max_displacement"]
+        .as_f64()
+        .unwrap();
+    let uh = json(&dir.join("hard/summary.json"))["max_displacement"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        uh < 0.9 * us,
+        "a stiff inclusion under the load: {uh} vs {us}"
+    );
     let vtu = read_vtu(&dir.join("hard/result.vtu"));
     let ids = &vtu.cell["material"].1;
     let inside = ids.iter().filter(|&&x| x == 1.0).count();
     // Cube centres within 0.2 m of (0.5, 0.5, 0.3): 4 x 4 x 4 minus corners.
     assert!(inside > 20 && inside < 64, "{inside}");
+}
+
+/// `[domain] mesh = ...` with units and a tumour: the SOFA liver from the
+/// shared data, voxelized by hapticell-mesh, checked against the same model
+/// built through the libraries' APIs. Skipped when the data is absent.
+#[test]
+fn liver_mesh_with_tumour_matches_the_engine() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver.msh");
+    if !data.is_file() {
+        eprintln!("skipped: {} is absent", data.display());
+        return;
+    }
+    let out = tmp("liver-tumour");
+    ok(&simulate(
+        &repo().join("scenarios/liver-tumour.toml"),
+        &out,
+        &["--no-plots"],
+    ));
+    let s = json(&out.join("summary.json"));
+
+    let model = hapticell_mesh::voxelize_path(
+        &data,
+        0.004,
+        hapticell_mesh::Units::Cm,
+        &hapticell_mesh::VoxelizeOptions::default(),
+    )
+    .unwrap();
+    let soft = Material::from_young_poisson(1800.0, 0.45, 1000.0, 100.0).unwrap();
+    let hard = Material::from_young_poisson(18000.0, 0.45, 1000.0, 100.0).unwrap();
+    let g0 = model.to_grid(vec![soft]).unwrap();
+    let tumour = Region::Sphere {
+        center: [-0.015, 0.027, 0.005],
+        radius: 0.01,
+    };
+    let ids: Vec<u16> = (0..g0.cube_count())
+        .map(|c| {
+            let [i, j, k] = g0.cube_ijk(c);
+            u16::from(g0.active()[c] && tumour.contains(g0.cube_center(i, j, k)))
+        })
+        .collect();
+    let grid = Grid::from_parts(
+        g0.origin_m(),
+        0.004,
+        g0.cubes(),
+        g0.active().to_vec(),
+        ids,
+        vec![soft, hard],
+    )
+    .unwrap();
+    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+    assert_eq!(s["nodes"].as_u64().unwrap() as usize, cnn.cell_count());
+    assert_eq!(s["materials"], 2);
+    for n in cnn.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, -0.008],
+    }) {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let (pairs, faces) = cnn.traction_forces(
+        &Region::Box {
+            min: [-0.03, 0.015, 0.012],
+            max: [0.0, 0.04, 1.0],
+        },
+        [0.0, 0.0, -20.0],
+    );
+    assert!(faces > 0);
+    for (n, f) in pairs {
+        cnn.add_force(n, f);
+    }
+    assert!(cnn.solve_static(&SolveOptions::default()).converged);
+    for p in s["probes"].as_array().unwrap() {
+        let n = cnn.nearest_cell(v3(&p["at"])).unwrap();
+        let (u, ue) = (v3(&p["u"]), cnn.displacement(n));
+        for a in 0..3 {
+            assert!(
+                close(u[a], ue[a], 1e-7, 1e-13),
+                "{}: {u:?} vs {ue:?}",
+                p["name"]
+            );
+        }
+    }
 }

@@ -114,8 +114,14 @@ fn slower_loading_stays_closer_to_the_elastic_answer() {
     // The elastic reference of the sweep is the engine's static answer.
     let ue = elastic_probe_uz();
     let ue_sweep = s["sweep"]["elastic"]["probes"][0]["u"][2].as_f64().unwrap();
-    assert!((ue - ue_sweep).abs() <= 1e-6 * ue.abs(), "{ue} vs {ue_sweep}");
-    assert!(ue < -0.005, "the probe next to the pressed patch goes down: {ue}");
+    assert!(
+        (ue - ue_sweep).abs() <= 1e-6 * ue.abs(),
+        "{ue} vs {ue_sweep}"
+    );
+    assert!(
+        ue < -0.005,
+        "the probe next to the pressed patch goes down: {ue}"
+    );
 
     let mut series = Vec::new();
     for (k, &v) in velocities.iter().enumerate() {
@@ -124,16 +130,31 @@ fn slower_loading_stays_closer_to_the_elastic_answer() {
         // reaction.csv: the pressed patch pushes down on the tissue.
         let r = std::fs::read_to_string(dir.join("reaction.csv")).unwrap();
         assert!(r.starts_with("t,fx,fy,fz\n"));
-        let last: Vec<f64> = r.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+        let last: Vec<f64> = r
+            .lines()
+            .last()
+            .unwrap()
+            .split(',')
+            .map(|x| x.parse().unwrap())
+            .collect();
         assert!(last[3] < 0.0, "{last:?}");
         // The run's final state in its result.vtu agrees with probes.csv.
         let vtk = vtkio::Vtk::import(dir.join("result.vtu")).unwrap();
-        let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!() };
-        let piece = pieces.into_iter().next().unwrap().into_loaded_piece_data(None).unwrap();
+        let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+            panic!()
+        };
+        let piece = pieces
+            .into_iter()
+            .next()
+            .unwrap()
+            .into_loaded_piece_data(None)
+            .unwrap();
         let pts: Vec<f64> = piece.points.cast_into().unwrap();
         let i = pts
             .chunks(3)
-            .position(|c| (c[0] - 0.4).abs() < 1e-9 && (c[1] - 0.3).abs() < 1e-9 && (c[2] - 0.5).abs() < 1e-9)
+            .position(|c| {
+                (c[0] - 0.4).abs() < 1e-9 && (c[1] - 0.3).abs() < 1e-9 && (c[2] - 0.5).abs() < 1e-9
+            })
             .unwrap();
         let disp: Vec<f64> = piece
             .data
@@ -179,7 +200,10 @@ fn slower_loading_stays_closer_to_the_elastic_answer() {
     }
     // The largest lag over the stroke grows with the velocity, strictly,
     // and the fastest run lags by a large fraction.
-    assert!(max_err[0] < max_err[1] && max_err[1] < max_err[2], "{max_err:?}");
+    assert!(
+        max_err[0] < max_err[1] && max_err[1] < max_err[2],
+        "{max_err:?}"
+    );
     assert!(max_err[2] > 0.3 * ue.abs(), "{max_err:?}");
     // At the end of each ramp, the slower, the closer.
     let end: Vec<f64> = series
@@ -188,7 +212,11 @@ fn slower_loading_stays_closer_to_the_elastic_answer() {
         .collect();
     assert!(end[0] < end[1] && end[1] < end[2], "{end:?}");
     // The combined plots.
-    for f in ["sweep_n0.4_0.3_0.5.png", "sweep_n0.4_0.3_0.5_vs_applied.png", "sweep.csv"] {
+    for f in [
+        "sweep_n0.4_0.3_0.5.png",
+        "sweep_n0.4_0.3_0.5_vs_applied.png",
+        "sweep.csv",
+    ] {
         assert!(out.join(f).is_file(), "{f}");
     }
 }

@@ -78,7 +78,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let dir = args.out.clone().unwrap_or_else(|| default_out(&args.scenario));
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&args.scenario));
     let out = OutDir::prepare(&dir, args.force)?;
     let opts = Outputs {
         vtk: !args.no_vtk,
@@ -120,13 +123,17 @@ fn print_summary(dir: &Path, s: &Value) {
     let what = match solve["kind"].as_str() {
         Some("static") => format!(
             "static solve, {} iterations, residual {:.2e}",
-            solve["iterations"], solve["relative_residual"].as_f64().unwrap_or(f64::NAN)
+            solve["iterations"],
+            solve["relative_residual"].as_f64().unwrap_or(f64::NAN)
         ),
         Some("dynamic") => format!(
             "dynamic, {} steps, {} iterations",
             solve["steps"], solve["iterations"]
         ),
-        _ => format!("sweep of {} runs", s["runs"].as_array().map_or(0, |r| r.len())),
+        _ => format!(
+            "sweep of {} runs",
+            s["runs"].as_array().map_or(0, |r| r.len())
+        ),
     };
     println!(
         "{}: {} nodes, {} cells; {}; max displacement {:.4e} m; {:.2} s",
@@ -161,9 +168,11 @@ impl Progress {
     fn new(total: u64) -> Self {
         let bar = ProgressBar::with_draw_target(Some(total.max(1)), ProgressDrawTarget::hidden());
         bar.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps, eta {eta}")
-                .expect("a valid template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} steps, eta {eta}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
         );
         Self {
             bar,
@@ -199,12 +208,15 @@ fn steps(dt_s: f64, duration_s: f64) -> u64 {
     ((duration_s / dt_s).round() as u64).max(1)
 }
 
+/// A probe's name and its `(t, u)` samples (s, m).
+pub type ProbeSeries = (String, Vec<(f64, [f64; 3])>);
+
 /// The result of one run.
 pub struct RunResult {
     /// summary.json.
     pub summary: Value,
     /// Per probe: `(t, u)` (s, m).
-    pub probes: Vec<(String, Vec<(f64, [f64; 3])>)>,
+    pub probes: Vec<ProbeSeries>,
     /// `(t, fraction of the first [[displacement]] reached)`.
     pub applied: Vec<(f64, f64)>,
 }
@@ -287,7 +299,8 @@ fn simulate(
                         .expect("the device name was checked at load");
                     cfg.solve = model.options;
                     let scene = HapticScene::new(model.cnn.clone(), cfg).map_err(|e| {
-                        sc.source.error(&t.key, format!("cannot set up the tool: {e}"))
+                        sc.source
+                            .error(&t.key, format!("cannot set up the tool: {e}"))
                     })?;
                     Engine::Scene(Box::new(scene))
                 }
@@ -334,7 +347,10 @@ fn simulate(
                 }
             }
             if let Some(m) = &mesh {
-                out.write("result.vtu", m.render(engine.cnn(), Some(n as f64 * dt_s)).as_bytes())?;
+                out.write(
+                    "result.vtu",
+                    m.render(engine.cnn(), Some(n as f64 * dt_s)).as_bytes(),
+                )?;
                 files.push("result.vtu".into());
                 if sc.vtk_frames {
                     out.write("result.pvd", pvd(&frames).as_bytes())?;
@@ -454,7 +470,10 @@ fn method_name(sc: &Scenario) -> &'static str {
 
 /// The fraction of the first `[[displacement]]` reached at `t_s` (1 if none).
 fn first_fraction(model: &Model, t_s: f64) -> f64 {
-    model.drives.first().map_or(1.0, |d| d.disp.fraction_at(t_s))
+    model
+        .drives
+        .first()
+        .map_or(1.0, |d| d.disp.fraction_at(t_s))
 }
 
 fn check_state(cnn: &Cnn<f64>, t_s: f64) -> Result<()> {
@@ -491,7 +510,7 @@ struct Recorder {
     reaction_csv: Option<Csv>,
     tool_csv: Option<Csv>,
     tool: Vec<(f64, [f64; 3], bool)>,
-    series: Vec<(String, Vec<(f64, [f64; 3])>)>,
+    series: Vec<ProbeSeries>,
     reaction: Vec<(f64, [f64; 3])>,
     applied: Vec<(f64, f64)>,
 }
@@ -705,7 +724,8 @@ fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Res
                     )
                 })
                 .collect();
-            let title = format!("probe {name}: uz under the same displacement at several velocities");
+            let title =
+                format!("probe {name}: uz under the same displacement at several velocities");
             let f1 = format!("sweep_{name}.png");
             line_plot(
                 &out.path(&f1),

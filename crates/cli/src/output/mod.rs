@@ -92,11 +92,9 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Lets `write` produce a temporary file, then renames it to `path`; the
 /// temporary is removed on failure.
 pub fn atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create folder {}", dir.display()))?;
-        }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create folder {}", dir.display()))?;
     }
     let tmp = temp_sibling(path);
     if let Err(e) = write(&tmp) {

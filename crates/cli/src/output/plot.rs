@@ -23,6 +23,35 @@ fn register_font() {
     });
 }
 
+/// Line colours: distinct on white, in order.
+const COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(0, 0, 0),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(23, 190, 207),
+];
+
+/// A tick label: 3 significant digits, and 0 for values that are zero up
+/// to rounding (`|v|` below 1e-9 of the axis span).
+fn tick(v: f64, span: f64) -> String {
+    if v.abs() <= 1e-9 * span.abs() {
+        "0".into()
+    } else if (1e-2..1e4).contains(&v.abs()) {
+        format!("{v:.4}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 /// One curve.
 #[derive(Debug, Clone)]
 pub struct Series {
@@ -81,6 +110,7 @@ pub fn line_plot(path: &Path, labels: &Labels<'_>, series: &[Series]) -> Result<
     register_font();
     let (x0, x1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
     let (y0, y1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let y_span = y1 - y0;
     atomic_with(path, |tmp| {
         let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
         let e = |e: &dyn std::fmt::Display| anyhow!("plotting failed: {e}");
@@ -98,11 +128,11 @@ pub fn line_plot(path: &Path, labels: &Labels<'_>, series: &[Series]) -> Result<
             .y_desc(labels.y)
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
-            .y_label_formatter(&|v| format!("{v:.3e}"))
+            .y_label_formatter(&|v| tick(*v, y_span))
             .draw()
             .map_err(|x| e(&x))?;
         for (i, s) in series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
+            let color = COLORS[i % COLORS.len()].to_rgba();
             let style = ShapeStyle::from(color).stroke_width(2);
             let anno = if s.markers_only {
                 chart

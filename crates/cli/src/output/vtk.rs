@@ -108,7 +108,9 @@ impl VtkMesh {
             );
         }
         let _ = writeln!(s, "<Piece NumberOfPoints=\"{np}\" NumberOfCells=\"{nc}\">");
-        s.push_str("<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n");
+        s.push_str(
+            "<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n",
+        );
         for p in &self.points {
             let _ = writeln!(s, "{} {} {}", num(p[0]), num(p[1]), num(p[2]));
         }
@@ -162,7 +164,9 @@ impl VtkMesh {
                 2.0 * m.mu_pa * e[q] + if q % 4 == 0 { m.lambda_pa * tr } else { 0.0 }
             });
             let von_mises = (0.5
-                * ((sig[0] - sig[4]).powi(2) + (sig[4] - sig[8]).powi(2) + (sig[8] - sig[0]).powi(2))
+                * ((sig[0] - sig[4]).powi(2)
+                    + (sig[4] - sig[8]).powi(2)
+                    + (sig[8] - sig[0]).powi(2))
                 + 3.0 * (sig[1].powi(2) + sig[2].powi(2) + sig[5].powi(2)))
             .sqrt();
             let line = |v: &[f64; 9]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(" ");

@@ -123,9 +123,9 @@ impl Model {
         let h = cnn.grid().spacing_m();
         let mut probes = Vec::new();
         for p in &sc.probes {
-            let node = cnn.nearest_cell(p.item.at).ok_or_else(|| {
-                src.error(&p.key.key("at"), "the model has no cell")
-            })?;
+            let node = cnn
+                .nearest_cell(p.item.at)
+                .ok_or_else(|| src.error(&p.key.key("at"), "the model has no cell"))?;
             let node_m = cnn.position(node);
             let dist = super::norm(std::array::from_fn(|a| node_m[a] - p.item.at[a]));
             if dist > 2.0 * h {
@@ -309,7 +309,10 @@ fn mesh_grid(sc: &Scenario, path: &std::path::Path, units: &str) -> Result<Grid,
         units,
         &hapticell_mesh::VoxelizeOptions::default(),
     )
-    .map_err(|e| sc.source.error(&key, format!("cannot mesh {}: {e}", path.display())))?;
+    .map_err(|e| {
+        sc.source
+            .error(&key, format!("cannot mesh {}: {e}", path.display()))
+    })?;
     model
         .to_grid(vec![sc.material])
         .map_err(|e| sc.source.error(&key, e.to_string()))
@@ -326,8 +329,10 @@ fn surface_inside(
     let units = hapticell_mesh::Units::parse(units)
         .ok_or_else(|| sc.source.error(&key, format!("unknown unit `{units}`")))?;
     let surface = hapticell_mesh::ClosedSurface::from_path(path, units).map_err(|e| {
-        sc.source
-            .error(&key, format!("cannot read a closed surface from {}: {e}", path.display()))
+        sc.source.error(
+            &key,
+            format!("cannot read a closed surface from {}: {e}", path.display()),
+        )
     })?;
     Ok(Box::new(move |p| surface.contains(p)))
 }

@@ -68,10 +68,8 @@ impl fmt::Display for ScenarioError {
             write!(f, ":{l}")?;
         }
         write!(f, ": ")?;
-        if let Some(k) = &self.key {
-            if !k.is_empty() {
-                write!(f, "`{k}`: ")?;
-            }
+        if let Some(k) = self.key.as_ref().filter(|k| !k.is_empty()) {
+            write!(f, "`{k}`: ")?;
         }
         write!(f, "{}", self.message.replace('\n', " "))
     }
@@ -139,5 +137,4 @@ impl Source {
             message: message.into(),
         }
     }
-
 }

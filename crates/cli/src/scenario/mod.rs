@@ -145,7 +145,11 @@ impl Tool {
         for w in p.windows(2) {
             let (a, b) = (w[0], w[1]);
             if t_s <= b[0] {
-                let s = if b[0] > a[0] { (t_s - a[0]) / (b[0] - a[0]) } else { 1.0 };
+                let s = if b[0] > a[0] {
+                    (t_s - a[0]) / (b[0] - a[0])
+                } else {
+                    1.0
+                };
                 return std::array::from_fn(|i| a[i + 1] + s * (b[i + 1] - a[i + 1]));
             }
         }
@@ -329,7 +333,9 @@ impl Scenario {
                     if n > 1e7 {
                         return Err(src.error(
                             &bk,
-                            format!("{n} cubes along an axis is far too many; use a larger spacing"),
+                            format!(
+                                "{n} cubes along an axis is far too many; use a larger spacing"
+                            ),
                         ));
                     }
                     cubes[a] = n as usize;
@@ -350,13 +356,13 @@ impl Scenario {
             None | Some(raw::Templates::Hex) => TemplateKind::Hex,
             Some(raw::Templates::Fd) => TemplateKind::Fd,
         };
-        if let Some(s) = raw.model.displacement_scale {
-            if !(s.is_finite() && s > 0.0) {
-                return Err(src.error(
-                    &KeyPath::root("model").key("displacement_scale"),
-                    format!("must be a positive length in metres, got {s}"),
-                ));
-            }
+        if let Some(s) = raw.model.displacement_scale
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(src.error(
+                &KeyPath::root("model").key("displacement_scale"),
+                format!("must be a positive length in metres, got {s}"),
+            ));
         }
 
         // Solve.
@@ -382,10 +388,10 @@ impl Scenario {
             SolveKind::Dynamic => {
                 let get = |name: &str, v: Option<f64>| -> Result<f64, ScenarioError> {
                     match v {
-                        None => Err(src.error(
-                            &sk,
-                            format!("kind = \"dynamic\" needs `{name}` (seconds)"),
-                        )),
+                        None => {
+                            Err(src
+                                .error(&sk, format!("kind = \"dynamic\" needs `{name}` (seconds)")))
+                        }
                         Some(x) if !(x.is_finite() && x > 0.0) => Err(src.error(
                             &sk.key(name),
                             format!("must be a positive time in seconds, got {x}"),
@@ -516,13 +522,13 @@ impl Scenario {
             if !finite3(d.value) {
                 return Err(src.error(&key.key("value"), "must be finite (m)"));
             }
-            if let Some(v) = d.velocity {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(src.error(
-                        &key.key("velocity"),
-                        format!("must be a positive speed in m/s, got {v}"),
-                    ));
-                }
+            if let Some(v) = d.velocity
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(src.error(
+                    &key.key("velocity"),
+                    format!("must be a positive speed in m/s, got {v}"),
+                ));
             }
             let start_s = d.start.unwrap_or(0.0);
             if !(start_s.is_finite() && start_s >= 0.0) {
@@ -638,13 +644,14 @@ impl Scenario {
                     ));
                 }
                 if displacements.is_empty() {
-                    return Err(src.error(
-                        &key,
-                        "a velocity sweep needs at least one [[displacement]]",
-                    ));
+                    return Err(
+                        src.error(&key, "a velocity sweep needs at least one [[displacement]]")
+                    );
                 }
                 if !dynamic {
-                    return Err(src.error(&key, "a velocity sweep needs [solve] kind = \"dynamic\""));
+                    return Err(
+                        src.error(&key, "a velocity sweep needs [solve] kind = \"dynamic\"")
+                    );
                 }
                 Some(s.velocity.clone())
             }
@@ -800,7 +807,10 @@ fn check_units(src: &Source, key: &KeyPath, u: &str) -> Result<(), ScenarioError
     if hapticell_mesh::Units::parse(u).is_some() {
         Ok(())
     } else {
-        Err(src.error(key, format!("unknown unit `{u}`, expected \"m\", \"cm\" or \"mm\"")))
+        Err(src.error(
+            key,
+            format!("unknown unit `{u}`, expected \"m\", \"cm\" or \"mm\""),
+        ))
     }
 }
 
@@ -855,7 +865,11 @@ fn tool(
             read_path_csv(&file).map_err(|m| src.error(&fk, m))?
         }
     };
-    let pk = key.key(if t.path.is_some() { "path" } else { "path_file" });
+    let pk = key.key(if t.path.is_some() {
+        "path"
+    } else {
+        "path_file"
+    });
     if path.is_empty() {
         return Err(src.error(&pk, "needs at least one [t, x, y, z] keyframe"));
     }
@@ -884,7 +898,8 @@ fn tool(
 
 /// Reads `t,x,y,z` rows (an optional header line; `#` comments).
 fn read_path_csv(file: &Path) -> Result<Vec<[f64; 4]>, String> {
-    let text = std::fs::read_to_string(file).map_err(|e| format!("cannot read {}: {e}", file.display()))?;
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| format!("cannot read {}: {e}", file.display()))?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let l = line.trim();
