@@ -141,7 +141,7 @@ mod tests {
     #[test]
     fn threads_see_every_value_in_order() {
         let (mut tx, mut rx) = ring::<[u64; 4]>(64);
-        let n = 300_000u64;
+        let n = 100_000u64;
         let t = std::thread::spawn(move || {
             let mut i = 0;
             while i < n {

@@ -244,7 +244,8 @@ pub struct RunReport {
     pub rate_hz: f64,
     /// Ticks run.
     pub ticks: u64,
-    /// Ticks per second between the first and the last tick's start.
+    /// `(ticks - 1)` over the time from the first tick's deadline to the
+    /// last tick's start (or deadline, if later).
     pub achieved_hz: f64,
     /// Wall time of the loop (s).
     pub elapsed_s: f64,
@@ -300,8 +301,9 @@ pub struct Running {
 
 struct HapticResult {
     ticks: u64,
-    first_start_ns: u64,
+    t0_ns: u64,
     last_start_ns: u64,
+    last_scheduled_ns: u64,
     period: Histogram,
     compute: Histogram,
     compute_cpu: Histogram,
@@ -470,7 +472,14 @@ impl Running {
         if let Some((tmp, fin)) = &self.force_csv {
             std::fs::rename(tmp, fin).map_err(io_err(fin))?;
         }
-        let elapsed_s = h.last_start_ns.saturating_sub(h.first_start_ns) as f64 * 1e-9;
+        // From the first tick's deadline to the later of the last tick's
+        // start and deadline: a late first tick does not flatter the rate,
+        // skipped slots count against it.
+        let elapsed_s = h
+            .last_start_ns
+            .max(h.last_scheduled_ns)
+            .saturating_sub(h.t0_ns) as f64
+            * 1e-9;
         let achieved_hz = if h.ticks > 1 && elapsed_s > 0.0 {
             (h.ticks - 1) as f64 / elapsed_s
         } else {
@@ -563,7 +572,7 @@ fn haptic_loop(
     let t0 = clock::mono_ns() + period_ns;
     let mut slot: u64 = 0;
     let mut tick: u64 = 0;
-    let (mut first_start, mut prev_start) = (0u64, 0u64);
+    let (mut prev_start, mut last_scheduled) = (0u64, t0);
     while tick < max_ticks && !ctl.inner.stop.load(Ordering::Relaxed) {
         let scheduled = t0 + slot * period_ns;
         let start = clock::wait_until_ns(scheduled, spin_ns);
@@ -664,12 +673,11 @@ fn haptic_loop(
         if late > late_ns {
             late_starts += 1;
         }
-        if tick == 0 {
-            first_start = start;
-        } else {
+        if tick > 0 {
             period.record(start - prev_start);
         }
         prev_start = start;
+        last_scheduled = scheduled;
         let deadline = scheduled + period_ns;
         if end > deadline {
             overruns.total += 1;
@@ -710,8 +718,9 @@ fn haptic_loop(
     }
     HapticResult {
         ticks: tick,
-        first_start_ns: first_start,
+        t0_ns: t0,
         last_start_ns: prev_start,
+        last_scheduled_ns: last_scheduled,
         period,
         compute,
         compute_cpu,

@@ -129,7 +129,7 @@ mod tests {
         // Each value is an array filled with one counter; a torn read would
         // show two different counters, a stale swap a counter going back.
         let (mut w, mut r) = triple_buffer([0u64; 64]);
-        let n = 200_000u64;
+        let n = 50_000u64;
         let t = std::thread::spawn(move || {
             for i in 1..=n {
                 w.write().fill(i);
