@@ -34,6 +34,10 @@
 //! gradients with the cell update as preconditioner) without changing the
 //! fixed point.
 
+// Component loops (`for a in 0..3`) index several arrays at once, as the
+// formulas do.
+#![allow(clippy::needless_range_loop)]
+
 use thiserror::Error;
 
 use crate::field::Field3;

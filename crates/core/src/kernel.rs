@@ -5,6 +5,10 @@
 //! `o` at `9 o`, row-major. All kernels touch only the listed cells; padding
 //! and non-cell nodes read as zero and are never written.
 
+// Component loops (`for a in 0..3`) index several arrays at once, as the
+// formulas do.
+#![allow(clippy::needless_range_loop)]
+
 use crate::field::{Field3, FieldSliceMut};
 use crate::real::Real;
 use crate::template::NEIGHBOURS;

@@ -34,6 +34,10 @@
 //! rows meet element rows near the surface), so [`Method::Cg`] runs
 //! BiCGStab with the same preconditioner there.
 
+// Component loops (`for a in 0..3`) index several arrays at once, as the
+// formulas do.
+#![allow(clippy::needless_range_loop)]
+
 use crate::cnn::Cnn;
 use crate::kernel::{self, Operator};
 use crate::real::Real;
