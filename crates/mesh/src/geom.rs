@@ -273,6 +273,35 @@ impl TriMesh {
         }
     }
 
+    /// A copy without the vertices that no triangle uses (the others keep
+    /// their order).
+    pub fn compacted(&self) -> TriMesh {
+        let mut map = vec![u32::MAX; self.positions.len()];
+        for t in &self.triangles {
+            for &v in t {
+                if let Some(m) = map.get_mut(v as usize) {
+                    *m = 0;
+                }
+            }
+        }
+        let mut positions = Vec::new();
+        for (i, m) in map.iter_mut().enumerate() {
+            if *m == 0 {
+                *m = positions.len() as u32;
+                positions.push(self.positions[i]);
+            }
+        }
+        let triangles = self
+            .triangles
+            .iter()
+            .map(|t| t.map(|v| map.get(v as usize).copied().unwrap_or(u32::MAX)))
+            .collect();
+        TriMesh {
+            positions,
+            triangles,
+        }
+    }
+
     /// Area-weighted vertex normals (unit length; zero for unused vertices).
     pub fn vertex_normals(&self) -> Vec<[f32; 3]> {
         let pos: Vec<[f32; 3]> = self
@@ -375,7 +404,8 @@ impl TetMesh {
     }
 
     /// The boundary surface: the triangle faces that belong to exactly one
-    /// tet, turned to face away from their tet.
+    /// tet, turned to face away from their tet, over only the vertices they
+    /// use.
     pub fn boundary_surface(&self) -> TriMesh {
         let mut count: HashMap<[u32; 3], (u32, [u32; 3])> =
             HashMap::with_capacity(self.tets.len() * 2);
@@ -412,6 +442,7 @@ impl TetMesh {
             positions: self.positions.clone(),
             triangles,
         }
+        .compacted()
     }
 }
 

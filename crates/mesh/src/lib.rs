@@ -28,6 +28,8 @@
 //! ```
 
 #![warn(missing_docs)]
+// Small fixed-size geometry loops (`for a in 0..3`) read best indexed.
+#![allow(clippy::needless_range_loop)]
 
 pub mod embed;
 mod error;

@@ -178,7 +178,7 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
             .map_err(|_| MeshError::ModelFile("cube count too large".into()))?;
     }
     let n = check_size(cubes)?;
-    if !(spacing_m.is_finite() && spacing_m > 0.0) || !origin_m.iter().all(|x| x.is_finite()) {
+    if !(spacing_m.is_finite() && spacing_m > 0.0 && origin_m.iter().all(|x| x.is_finite())) {
         return Err(MeshError::ModelFile(
             "grid origin or spacing is not finite".into(),
         ));

@@ -65,6 +65,9 @@ pub(crate) fn vertical_crossing(pos: &[[f64; 3]], t: [u32; 3], q: [f64; 2]) -> O
     Some((ebc * za + eca * zb + eab * zc) / total)
 }
 
+/// The column ranges `(i0, i1), (j0, j1)` a triangle covers.
+type ColumnSpan = ((usize, usize), (usize, usize));
+
 /// Triangles binned by the cube-centre columns their xy bounding box covers.
 pub(crate) struct Columns<'a> {
     pos: &'a [[f64; 3]],
@@ -88,7 +91,7 @@ impl<'a> Columns<'a> {
             }
             Some((a.max(0.0) as usize, (b as usize).min(n - 1)))
         };
-        let spans: Vec<Option<((usize, usize), (usize, usize))>> = mesh
+        let spans: Vec<Option<ColumnSpan>> = mesh
             .triangles
             .iter()
             .map(|t| {

@@ -257,7 +257,7 @@ pub fn cover_grid(
     let mut origin = [0.0; 3];
     for a in 0..3 {
         let cells = (e[a] / spacing_m * (1.0 - 1e-9)).ceil().max(1.0);
-        if !(cells < 1e9) {
+        if !cells.is_finite() || cells >= 1e9 {
             return Err(GridError::TooLarge {
                 cubes: [usize::MAX; 3],
                 nodes: u128::MAX,

@@ -1,6 +1,8 @@
 //! Surface embedding, the saved model file, materials per region and the
 //! built-in phantom.
 
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use hapticell_core::{Material, Region};

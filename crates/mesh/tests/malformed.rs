@@ -2,6 +2,8 @@
 //! a panic, and never a huge allocation (a counting allocator watches the
 //! largest single request).
 
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};

@@ -2,6 +2,8 @@
 //! convergence, tet path against surface path, the paper's box, binary
 //! variants and units.
 
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use hapticell_mesh::read::{Format, read_bytes};
@@ -403,4 +405,18 @@ fn surface_cavity_is_outside() {
     assert!((s.signed_volume() - (1.0 - 0.064)).abs() < 1e-12);
     let m = voxelize_mesh(&Mesh::Surface(s), 0.1, &VoxelizeOptions::default()).unwrap();
     assert_eq!(m.active_count(), 1000 - 64);
+}
+
+/// VTK 5.1's `OFFSETS` / `CONNECTIVITY` cell layout.
+#[test]
+fn vtk_51_offsets_layout() {
+    let text = "# vtk DataFile Version 5.1\nvtk output\nASCII\nDATASET UNSTRUCTURED_GRID\n\
+                POINTS 4 float\n0 0 0 1 0 0 0 1 0 0 0 1\n\
+                CELLS 2 4\nOFFSETS vtktypeint64\n0 4\nCONNECTIVITY vtktypeint64\n0 1 2 3\n\
+                CELL_TYPES 1\n10\n\nCELL_DATA 1\nSCALARS x float\n";
+    let Mesh::Tet(t) = read_bytes(text.as_bytes(), Format::Vtk).unwrap() else {
+        panic!()
+    };
+    assert_eq!(t.tets, vec![[0, 1, 2, 3]]);
+    assert!((t.volume() - 1.0 / 6.0).abs() < 1e-12);
 }

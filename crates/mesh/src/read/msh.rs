@@ -341,7 +341,7 @@ fn read_v2(c: &mut Cursor, binary: bool, le: bool) -> Result<Mesh, MeshError> {
                         let ty = c.i32(le, "an element type")? as i64;
                         let count = c.i32(le, "an element count")?;
                         let ntags = c.i32(le, "a tag count")?;
-                        if count <= 0 || ntags < 0 || ntags > 1000 {
+                        if count <= 0 || !(0..=1000).contains(&ntags) {
                             return Err(c.err(format!(
                                 "bad element block header ({ty}, {count}, {ntags})"
                             )));

@@ -33,7 +33,7 @@ fn read_values(
             let v = match (ty.as_str(), size) {
                 ("float", _) => f32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
                 ("double", _) => f64::from_be_bytes(b.try_into().expect("8 bytes")),
-                (t, 1) if t == "char" => b[0] as i8 as f64,
+                ("char", 1) => b[0] as i8 as f64,
                 (_, 1) => b[0] as f64,
                 (t, 2) if t.starts_with('u') => u16::from_be_bytes([b[0], b[1]]) as f64,
                 (_, 2) => i16::from_be_bytes([b[0], b[1]]) as f64,
