@@ -372,6 +372,37 @@ fn cnn_matches_independent_fem_on_paper_box() {
             }
         }
     }
+    // The reported residual is the true one: recompute it with the FEM
+    // matrix from the CNN's displacements (u_D = 0, so the reference is
+    // ||f||).
+    let mut ucnn = vec![0.0; nfree];
+    for k in 1..nn[2] {
+        for j in 0..nn[1] {
+            for i in 0..nn[0] {
+                let u = cnn.displacement(cnn.node(i, j, k).unwrap());
+                for a in 0..3 {
+                    ucnn[dof[3 * node(i, j, k) + a]] = u[a];
+                }
+            }
+        }
+    }
+    let mut ku = vec![0.0; nfree];
+    kg.mul(&ucnn, &mut ku);
+    let fnorm = f.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let rel_fem = (0..nfree)
+        .map(|i| (f[i] - ku[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / fnorm;
+    let ratio = rel_fem / report.relative_residual;
+    println!(
+        "FEM comparison: CNN-reported relative residual {:.3e}, recomputed with the FEM matrix {rel_fem:.3e}",
+        report.relative_residual
+    );
+    assert!(
+        (0.9..1.1).contains(&ratio),
+        "reported residual off by {ratio}"
+    );
     // Reactions balance the load.
     let r = cnn.total_reaction(&supports);
     let balance = norm([r[0] + applied[0], r[1] + applied[1], r[2] + applied[2]]) / norm(applied);
