@@ -652,3 +652,109 @@ fn liver_mesh_with_tumour_matches_the_engine() {
         }
     }
 }
+
+/// `[tool]` with a `path_file`: tool.csv against the core's haptic scene
+/// ticked by hand with the same settings.
+#[test]
+fn tool_press_matches_the_haptic_scene() {
+    use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig};
+    let dir = tmp("tool");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("press.csv"),
+        "t,x,y,z\n0.0,0.02,0.02,0.03\n0.1,0.02,0.02,0.025\n0.2,0.02,0.02,0.025\n0.3,0.02,0.02,0.03\n",
+    )
+    .unwrap();
+    let file = dir.join("tool.toml");
+    std::fs::write(
+        &file,
+        r#"
+[material]
+young = 1800.0
+poisson = 0.45
+viscosity = 100.0
+
+[domain]
+box = { min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.02] }
+spacing = 0.005
+
+[[fixed]]
+box = { min = [-1.0, -1.0, -1.0], max = [1.0, 1.0, 0.0] }
+
+[tool]
+radius = 0.005
+path_file = "press.csv"
+device = "falcon"
+
+[solve]
+kind = "dynamic"
+dt = 0.001
+duration = 0.3
+output_every = 0.01
+"#,
+    )
+    .unwrap();
+    let out = dir.join("out");
+    ok(&simulate(&file, &out, &["--no-vtk"]));
+
+    let m = Material::from_young_poisson(1800.0, 0.45, 1000.0, 100.0).unwrap();
+    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], m).unwrap();
+    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+    for n in cnn.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, 0.0],
+    }) {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let mut cfg = SceneConfig::new(0.005);
+    cfg.device = DeviceSpec::falcon();
+    cfg.solve = SolveOptions {
+        tolerance: 1e-8,
+        ..SolveOptions::default()
+    };
+    let mut scene = HapticScene::new(cnn, cfg).unwrap();
+    // The keyframes, interpolated as the docs say: linear in between.
+    let keys = [(0.0, 0.03), (0.1, 0.025), (0.2, 0.025), (0.3, 0.03)];
+    let z = |t: f64| {
+        let w = keys.windows(2).find(|w| t <= w[1].0).unwrap_or(&keys[2..]);
+        let (a, b) = (w[0], w[1]);
+        a.1 + (t - a.0) / (b.0 - a.0) * (b.1 - a.1)
+    };
+    let mut expect = vec![(0.0, [0.0; 3], false)];
+    for s in 1..=300 {
+        let t = s as f64 * 0.001;
+        let o = scene.tick([0.02, 0.02, z(t)], 0.001);
+        if s % 10 == 0 {
+            expect.push((t, o.force_n, o.contact));
+        }
+    }
+
+    let (header, rows) = csv(&out.join("tool.csv"));
+    assert_eq!(header, "t,x,y,z,fx,fy,fz,contact");
+    assert_eq!(rows.len(), expect.len());
+    let mut touched = 0;
+    for (row, (t, fe, ce)) in rows.iter().zip(&expect) {
+        assert!(close(f(&row[0]), *t, 1e-12, 1e-12));
+        assert!(close(f(&row[3]), z(*t), 1e-9, 1e-12), "{row:?}");
+        let contact = row[7] == "1";
+        assert_eq!(contact, *ce, "t = {t}");
+        let fr = [f(&row[4]), f(&row[5]), f(&row[6])];
+        for a in 0..3 {
+            assert!(
+                close(fr[a], fe[a], 1e-7, 1e-12),
+                "t = {t}: {fr:?} vs {fe:?}"
+            );
+        }
+        if !contact {
+            assert_eq!(fr, [0.0; 3], "no contact, no force");
+        } else {
+            touched += 1;
+            assert!(fr[2] > 0.0, "the tissue pushes the tool up: {fr:?}");
+        }
+        assert!(fr.iter().map(|x| x * x).sum::<f64>().sqrt() <= 8.0 + 1e-12);
+    }
+    assert!(touched > 5, "{touched} rows in contact");
+    let s = json(&out.join("summary.json"));
+    assert!(s["tool"]["peak_force_n"].as_f64().unwrap() > 0.0);
+    assert!(out.join("tool.png").is_file());
+}
