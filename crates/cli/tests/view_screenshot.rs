@@ -1,0 +1,227 @@
+//! `hapticell view --screenshot` on the demo, at rest and with a scripted
+//! tool pressing in, checked from the PNGs. Starts Xvfb itself when
+//! `DISPLAY` is unset (skips with a note when Xvfb is not installed).
+#![cfg(feature = "viewer")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BACKGROUND: [u8; 3] = [24, 28, 36];
+
+struct Xvfb(Child);
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn which(name: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH")?
+        .to_str()?
+        .split(':')
+        .map(|d| Path::new(d).join(name))
+        .find(|p| p.is_file())
+}
+
+/// A display to draw on: the caller's, or a fresh Xvfb.
+fn display() -> Option<(String, Option<Xvfb>)> {
+    if let Ok(d) = std::env::var("DISPLAY")
+        && !d.is_empty()
+    {
+        return Some((d, None));
+    }
+    let xvfb = which("Xvfb")?;
+    for n in 0..20 {
+        let num = 90 + (std::process::id() as usize + n) % 400;
+        let lock = format!("/tmp/.X{num}-lock");
+        if Path::new(&lock).exists() {
+            continue;
+        }
+        let child = Command::new(&xvfb)
+            .args([
+                &format!(":{num}"),
+                "-screen",
+                "0",
+                "1600x1000x24",
+                "-nolisten",
+                "tcp",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .ok()?;
+        let guard = Xvfb(child);
+        let socket = format!("/tmp/.X11-unix/X{num}");
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(10) {
+            if Path::new(&socket).exists() {
+                return Some((format!(":{num}"), Some(guard)));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    None
+}
+
+struct Shot {
+    w: usize,
+    h: usize,
+    rgb: Vec<[u8; 3]>,
+    view: [usize; 4],
+    tool: [f64; 2],
+    report: String,
+}
+
+fn num_list(report: &str, key: &str) -> Vec<f64> {
+    let at = report
+        .find(&format!("\"{key}\":["))
+        .unwrap_or_else(|| panic!("no {key} in {report}"));
+    let rest = &report[at + key.len() + 4..];
+    rest[..rest.find(']').unwrap()]
+        .split(',')
+        .map(|x| x.trim().parse().unwrap())
+        .collect()
+}
+
+fn shoot(display: &str, out: &Path, extra: &[&str]) -> Shot {
+    let o = Command::new(env!("CARGO_BIN_EXE_hapticell"))
+        .args(["view", "--screenshot"])
+        .arg(out)
+        .args(["--frames", "90", "--size", "1100x720"])
+        .args(extra)
+        .env("DISPLAY", display)
+        .output()
+        .expect("run hapticell");
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "hapticell view failed: {}\n{stdout}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report = stdout
+        .lines()
+        .find(|l| l.starts_with("{\"screenshot\""))
+        .unwrap_or_else(|| panic!("no report line in {stdout}"))
+        .to_string();
+    let img = image::open(out).expect("a PNG").to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let v = num_list(&report, "view_px");
+    let t = num_list(&report, "tool_px");
+    Shot {
+        w,
+        h,
+        rgb: img.pixels().map(|p| p.0).collect(),
+        view: [
+            v[0] as usize,
+            v[1] as usize,
+            (v[2] as usize).min(w),
+            (v[3] as usize).min(h),
+        ],
+        tool: [t[0], t[1]],
+        report,
+    }
+}
+
+fn differs(a: [u8; 3], b: [u8; 3], tol: i32) -> bool {
+    (0..3).any(|c| (a[c] as i32 - b[c] as i32).abs() > tol)
+}
+
+#[test]
+fn demo_is_drawn_and_the_press_shows_where_the_tool_is() {
+    let Some((display, _xvfb)) = display() else {
+        println!("note: no DISPLAY and no Xvfb: the viewer screenshot test is skipped");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("hapticell-view-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rest = shoot(&display, &dir.join("rest.png"), &[]);
+    let pressed = shoot(&display, &dir.join("pressed.png"), &["--press"]);
+    println!("rest: {}\npressed: {}", rest.report, pressed.report);
+    assert_eq!((rest.w, rest.h), (pressed.w, pressed.h));
+    assert!(
+        pressed.report.contains("\"contact\":true"),
+        "the scripted tool never touched: {}",
+        pressed.report
+    );
+
+    // The liver fills the middle of the 3D view.
+    let [x0, y0, x1, y1] = rest.view;
+    assert!(
+        x1 > x0 + 200 && y1 > y0 + 200,
+        "3D view {:?} too small",
+        rest.view
+    );
+    let (cx, cy) = ((x0 + x1) / 2, (y0 + y1) / 2);
+    let (hw, hh) = ((x1 - x0) / 4, (y1 - y0) / 4);
+    let mut drawn = 0;
+    let mut total = 0;
+    for y in cy - hh..cy + hh {
+        for x in cx - hw..cx + hw {
+            total += 1;
+            if differs(rest.rgb[y * rest.w + x], BACKGROUND, 6) {
+                drawn += 1;
+            }
+        }
+    }
+    let frac = drawn as f64 / total as f64;
+    println!(
+        "liver covers {:.0}% of the middle of the view",
+        frac * 100.0
+    );
+    assert!(
+        frac > 0.4,
+        "only {:.1}% of the middle is drawn",
+        frac * 100.0
+    );
+    // The corners of the view are background: it is a picture, not noise.
+    let corner = rest.rgb[(y0 + 3) * rest.w + x0 + 3];
+    assert!(
+        !differs(corner, BACKGROUND, 6),
+        "corner {corner:?} is not background"
+    );
+
+    // Pressed against rest: a clear change around the tool, little far away.
+    let [tx, ty] = pressed.tool;
+    assert!(
+        (x0 as f64..x1 as f64).contains(&tx) && (y0 as f64..y1 as f64).contains(&ty),
+        "tool at {:?} is outside the view",
+        pressed.tool
+    );
+    let r = 60.0;
+    let (mut near, mut near_n, mut far, mut far_n) = (0usize, 0usize, 0usize, 0usize);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let d = ((x as f64 - tx).powi(2) + (y as f64 - ty).powi(2)).sqrt();
+            let changed = differs(rest.rgb[y * rest.w + x], pressed.rgb[y * rest.w + x], 24);
+            if d < r {
+                near_n += 1;
+                near += changed as usize;
+            } else if d > 4.0 * r {
+                far_n += 1;
+                far += changed as usize;
+            }
+        }
+    }
+    let (near_f, far_f) = (
+        near as f64 / near_n as f64,
+        far as f64 / far_n.max(1) as f64,
+    );
+    println!(
+        "changed: {:.0}% near the tool, {:.1}% far from it",
+        near_f * 100.0,
+        far_f * 100.0
+    );
+    assert!(
+        near_f > 0.25,
+        "only {:.1}% changed near the tool",
+        near_f * 100.0
+    );
+    assert!(
+        near_f > 2.0 * far_f,
+        "the change is not concentrated at the tool"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,42 @@
+//! The haptic loop of the viewer's demo without a window, for comparing
+//! the haptic rate with and without the viewer:
+//! `cargo run --release -p hapticell-viewer --example haptic_rate -- [SECONDS] [--press]`.
+
+use std::time::{Duration, Instant};
+
+use hapticell_viewer::session::HapticSession;
+use hapticell_viewer::{Setup, app::run_report_line};
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(10.0);
+    let press = std::env::args().any(|a| a == "--press");
+    let setup = match Setup::demo() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    };
+    let mut config = hapticell_core::haptics::SceneConfig::new(setup.tool_radius_m);
+    config.solve.max_iterations = hapticell_viewer::SOLVE_ITERATIONS;
+    let scene =
+        hapticell_core::haptics::HapticScene::new(setup.cnn.clone(), config).expect("scene");
+    let mut s =
+        HapticSession::start(scene, 1000.0, setup.tool_start_m, setup.probe).expect("start");
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        if press {
+            let f = (t0.elapsed().as_secs_f64() / (0.6 * seconds)).min(1.0);
+            let p: [f64; 3] = std::array::from_fn(|a| {
+                setup.tool_start_m[a] + (setup.press_to_m[a] - setup.tool_start_m[a]) * f
+            });
+            s.set_tool(p);
+        }
+        let _ = s.latest();
+        std::thread::sleep(Duration::from_millis(16));
+    }
+    if let Some(r) = s.stop() {
+        println!("{}", run_report_line(&r));
+    }
+}

@@ -1,0 +1,195 @@
+//! What the viewer opens: a physical model (a [`Cnn`] with its
+//! constraints), the surface drawn for it, and the tool. [`Setup::demo`]
+//! is the built-in liver-like default.
+
+use glam::Vec3;
+use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, NodeId};
+
+use crate::model::{VisualModel, ellipsoid_surface};
+
+/// A model ready to be opened by the viewer.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// A name for the title bar.
+    pub label: String,
+    /// The physical model with its fixed cells.
+    pub cnn: Cnn<f64>,
+    /// The surface drawn (rest positions in m, triangles); `None` draws the
+    /// boundary faces of the active cubes.
+    pub surface: Option<(Vec<Vec3>, Vec<u32>)>,
+    /// Tool sphere radius (m).
+    pub tool_radius_m: f64,
+    /// Where the tool starts, clear of the tissue (m).
+    pub tool_start_m: [f64; 3],
+    /// Where a scripted press (`--press`) takes the tool (m).
+    pub press_to_m: [f64; 3],
+    /// The node whose displacement the probe plot shows.
+    pub probe: NodeId,
+}
+
+/// Why a setup could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The model has no cell.
+    #[error("the model has no cell to draw")]
+    Empty,
+    /// A surface vertex lies more than two cubes from the model.
+    #[error("the surface does not fit the model: a vertex lies outside every cube near it")]
+    SurfaceOutside,
+    /// The grid or network could not be built.
+    #[error("{0}")]
+    Build(String),
+}
+
+impl Setup {
+    /// The built-in demo: a liver-sized soft ellipsoid (18 x 12 x 7 cm,
+    /// Table 1 material, 1 cm cubes) resting on its fixed bottom layer, and
+    /// a 1 cm tool above the middle of its top.
+    pub fn demo() -> Result<Self, SetupError> {
+        let h = 0.01;
+        let radii = Vec3::new(0.09, 0.06, 0.035);
+        let center = Vec3::new(0.1, 0.07, 0.045);
+        let cubes = [20, 14, 9];
+        let grid = Grid::new_box([0.0; 3], h, cubes, Material::liver())
+            .map_err(|e| SetupError::Build(e.to_string()))?;
+        let inside = |p: [f64; 3]| {
+            let q = (Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32) - center) / radii;
+            q.length_squared() <= 1.0
+        };
+        let active: Vec<bool> = (0..grid.cube_count())
+            .map(|c| {
+                let [i, j, k] = grid.cube_ijk(c);
+                inside(grid.cube_center(i, j, k))
+            })
+            .collect();
+        let grid = Grid::from_parts(
+            grid.origin_m(),
+            h,
+            cubes,
+            active,
+            vec![0; grid.cube_count()],
+            vec![Material::liver()],
+        )
+        .map_err(|e| SetupError::Build(e.to_string()))?;
+        let mut cnn =
+            Cnn::new(grid, CnnParams::default()).map_err(|e| SetupError::Build(e.to_string()))?;
+        let cells: Vec<NodeId> = cnn.cells().collect();
+        if cells.is_empty() {
+            return Err(SetupError::Empty);
+        }
+        let zmin = cells
+            .iter()
+            .map(|&n| cnn.position(n)[2])
+            .fold(f64::INFINITY, f64::min);
+        for &n in &cells {
+            if cnn.position(n)[2] <= zmin + 1.5 * h {
+                cnn.fix(n, Components::ALL, [0.0; 3]);
+            }
+        }
+        let (pos, tri) = ellipsoid_surface(center, radii * 0.97, 40, 72);
+        let top = [
+            center.x as f64,
+            center.y as f64,
+            (center.z + radii.z) as f64,
+        ];
+        let probe = cnn
+            .nearest_cell([top[0], top[1], top[2] - h])
+            .ok_or(SetupError::Empty)?;
+        let r = 0.01;
+        Ok(Self {
+            label: "demo liver (built-in)".into(),
+            cnn,
+            surface: Some((pos, tri)),
+            tool_radius_m: r,
+            tool_start_m: [top[0], top[1], top[2] + r + 0.01],
+            press_to_m: [top[0], top[1], top[2] + r - 0.015],
+            probe,
+        })
+    }
+
+    /// The graphical model: the surface embedded in the cubes, or the
+    /// boundary faces of the active cubes.
+    pub fn visual(&self) -> Result<VisualModel, SetupError> {
+        let (pos, tri) = match &self.surface {
+            Some((p, t)) => (p.clone(), t.clone()),
+            None => cube_boundary(&self.cnn),
+        };
+        if pos.is_empty() {
+            return Err(SetupError::Empty);
+        }
+        VisualModel::embed(&self.cnn, pos, tri).ok_or(SetupError::SurfaceOutside)
+    }
+}
+
+/// The boundary faces of the active cubes of `cnn`'s grid, two triangles
+/// each, with vertices shared at grid nodes (outward winding).
+pub fn cube_boundary(cnn: &Cnn<f64>) -> (Vec<Vec3>, Vec<u32>) {
+    let grid = cnn.grid();
+    let [nx, ny, nz] = grid.cubes();
+    let mut index = std::collections::HashMap::new();
+    let mut pos = Vec::new();
+    let mut tri = Vec::new();
+    let mut vertex = |i: usize, j: usize, k: usize, pos: &mut Vec<Vec3>| -> u32 {
+        *index.entry((i, j, k)).or_insert_with(|| {
+            let p = grid.node_position(i, j, k);
+            pos.push(Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32));
+            pos.len() as u32 - 1
+        })
+    };
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let (ii, jj, kk) = (i as isize, j as isize, k as isize);
+                if !grid.is_active(ii, jj, kk) {
+                    continue;
+                }
+                // (axis, side): neighbour offset and the face's 4 corners
+                // counter-clockwise seen from outside.
+                let faces: [([isize; 3], [[usize; 3]; 4]); 6] = [
+                    ([-1, 0, 0], [[0, 0, 0], [0, 0, 1], [0, 1, 1], [0, 1, 0]]),
+                    ([1, 0, 0], [[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 0, 1]]),
+                    ([0, -1, 0], [[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]]),
+                    ([0, 1, 0], [[0, 1, 0], [0, 1, 1], [1, 1, 1], [1, 1, 0]]),
+                    ([0, 0, -1], [[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 0, 0]]),
+                    ([0, 0, 1], [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]),
+                ];
+                for (d, corners) in faces {
+                    if grid.is_active(ii + d[0], jj + d[1], kk + d[2]) {
+                        continue;
+                    }
+                    let v: Vec<u32> = corners
+                        .iter()
+                        .map(|c| vertex(i + c[0], j + c[1], k + c[2], &mut pos))
+                        .collect();
+                    tri.extend([v[0], v[1], v[2], v[0], v[2], v[3]]);
+                }
+            }
+        }
+    }
+    (pos, tri)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn demo_builds_with_fixed_bottom_and_tool_above() {
+        let s = Setup::demo().unwrap();
+        let v = s.visual().unwrap();
+        assert!(v.nodes.iter().any(|n| n.fixed));
+        assert!(v.nodes.iter().any(|n| !n.fixed));
+        assert!(s.tool_start_m[2] - s.tool_radius_m > v.bounds_m.1[2] as f64);
+        assert!(s.press_to_m[2] - s.tool_radius_m < v.bounds_m.1[2] as f64);
+    }
+
+    #[test]
+    fn a_box_without_surface_draws_its_six_faces() {
+        let grid = Grid::new_box([0.0; 3], 0.1, [2, 2, 1], Material::liver()).unwrap();
+        let cnn = Cnn::new(grid, CnnParams::default()).unwrap();
+        let (p, t) = cube_boundary(&cnn);
+        assert_eq!(p.len(), 18);
+        // 2x2 top + 2x2 bottom + 4 sides of 2 faces = 16 faces.
+        assert_eq!(t.len(), 16 * 6);
+    }
+}
