@@ -51,6 +51,11 @@ fn press_and_release_at_5_cm_per_s_is_continuous() {
         let z = path_z(&keys, t);
         let out = scene.tick([0.0, 0.0, z], dt);
         assert!(out.fault.is_none());
+        // No sticking: the tissue only ever pushes the tool up.
+        assert!(
+            out.raw_force_n[2] >= 0.0,
+            "tick {i}: the tool pulls: {out:?}"
+        );
         if out.contact {
             first_contact.get_or_insert(i);
             last_contact = Some(i);

@@ -51,30 +51,55 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
     let mut scene = HapticScene::new(cnn, cfg).unwrap();
     let e_star = E / (1.0 - NU * NU);
     let mut out = Vec::new();
-    // Depth increments of R / 10 (0.8 h at R = 8 h): the ratios themselves.
-    let increments = (ratios.iter().cloned().fold(0.0, f64::max) * 10.0).round() as usize;
-    let (mut solves, mut iterations) = (0, 0);
+    // Depth increments of R / (10 m) with m = ceil(R / 8h), so at most
+    // 0.8 h each (larger steps catch whole rings of cells deep inside the
+    // sphere at once, and the active set can cycle); the ratios among them.
+    let m = cells_per_radius.div_ceil(8);
+    let per = 10.0 * m as f64;
+    let increments = (ratios.iter().cloned().fold(0.0, f64::max) * per).round() as usize;
+    let (mut solves, mut iterations, mut unsettled) = (0, 0, 0);
     for k in 1..=increments {
-        let d = k as f64 * r / 10.0;
+        let d = k as f64 * r / per;
         let center = [0.0, 0.0, top + r - d];
-        let mut force = 0.0;
-        // Iterate the active set at this depth until no cell is engaged
-        // or released.
+        let mut force: f64 = 0.0;
+        let mut settled = false;
+        // Iterate the active set at this depth until no cell is engaged or
+        // released, or it repeats itself: at the contact's edge a few cells
+        // can penetrate when free yet pull when held (the hold is no-slip);
+        // they are engaged and released on every pass, the rest of the set
+        // and the force staying the same.
         for _ in 0..30 {
+            let before = force;
             let t = scene.tick(center, 1e-3);
             assert!(t.fault.is_none(), "{t:?}");
             solves += 1;
             iterations += t.solve.iterations;
             force = 4.0 * t.raw_force_n[2];
-            if t.engaged == 0 && t.released == 0 {
+            if std::env::var_os("HERTZ_TRACE").is_some() {
+                println!(
+                    "d = {:.3} R: +{} -{} held {} F = {force:.4e}",
+                    d / r,
+                    t.engaged,
+                    t.released,
+                    t.contacts
+                );
+            }
+            let repeats = t.engaged == t.released && (force - before).abs() <= 1e-9 * force.abs();
+            if (t.engaged == 0 && t.released == 0) || repeats {
+                settled = true;
                 break;
             }
         }
-        if ratios.iter().any(|&q| (q * 10.0 - k as f64).abs() < 1e-9) {
+        unsettled += !settled as usize;
+        if ratios.iter().any(|&q| (q * per - k as f64).abs() < 1e-9) {
             let hertz = 4.0 / 3.0 * e_star * r.sqrt() * d.powf(1.5);
             out.push((d / r, force, (force - hertz) / hertz));
         }
     }
+    assert_eq!(
+        unsettled, 0,
+        "the contact set did not settle at {unsettled} depths"
+    );
     println!(
         "R = {cells_per_radius} h: {} cells, {solves} solves, {iterations} CG iterations",
         scene.cnn().cell_count()
