@@ -93,7 +93,7 @@ pub struct SolveReport {
 /// f32, 5e-277 N in f64), so that a residual resolved to the working
 /// precision is still a normal number. A decaying state (a released organ
 /// returning to rest) would otherwise reach the subnormal range, where the
-/// relative residual cannot be resolved and arithmetic is two orders of
+/// relative residual cannot be resolved and arithmetic is up to two orders of
 /// magnitude slower.
 pub fn flush_floor<T: Real>() -> f64 {
     let eps = T::epsilon().to_f64x();
