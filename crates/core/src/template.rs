@@ -287,7 +287,7 @@ pub const ROUNDOFF: f64 = 1e-12;
 
 /// Sets the roundoff entries (below [`ROUNDOFF`] times the largest entry)
 /// to exact zeros. They carry no physics, and multiplied by a decaying
-/// state they reach the subnormal range first, where arithmetic is two
+/// state they reach the subnormal range first, where arithmetic is up to two
 /// orders of magnitude slower.
 fn clean(t: &mut Template) {
     let max = t.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
