@@ -295,3 +295,51 @@ fn demo_runs_headless_and_falls_back_without_a_viewer() {
     assert!(one_line_error(&o).contains("--force"));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn run_with_a_udp_bridge() {
+    use hapticell_rt::client::BridgeClient;
+    use std::time::{Duration, Instant};
+    let d = tmp("udp");
+    let sc = cube_scenario(&d, 1.0);
+    // A free port: bind one, note it, let it go.
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = d.join("o");
+    let mut child = bin()
+        .arg("run")
+        .arg(&sc)
+        .arg("--device")
+        .arg(format!("udp:127.0.0.1:{port}"))
+        .args(["--duration", "2", "-q", "--out"])
+        .arg(&out)
+        .spawn()
+        .unwrap();
+    let server = format!("127.0.0.1:{port}").parse().unwrap();
+    let mut c = BridgeClient::connect(server).unwrap();
+    let t0 = Instant::now();
+    let (mut got, mut max_fz) = (0u64, 0.0f64);
+    // The device origin is the path's first point (0.5, 0.5, 0.61): 3 cm
+    // down presses the cube.
+    while t0.elapsed() < Duration::from_millis(1500) {
+        c.send_state([0.0, 0.0, -0.03], [0.0; 3], 0).unwrap();
+        while let Some(f) = c.try_recv_force().unwrap() {
+            got += 1;
+            max_fz = max_fz.max(f.force_n[2]);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    assert!(got > 100, "forces came back: {got}");
+    assert!(max_fz > 0.0, "the cube pushed back: {max_fz}");
+    let s = stats(&out);
+    assert!(s["device_counters"]["accepted"].as_u64().unwrap() > 100);
+    assert_eq!(s["device_counters"]["pairings"], 1);
+    let rows = force_rows(&out);
+    assert!(rows.iter().any(|r| r[7] == 1.0), "contact");
+    std::fs::remove_dir_all(&d).unwrap();
+}
