@@ -228,6 +228,82 @@ pub(crate) fn triangle_box_overlap(
 pub struct ClosedSurface {
     mesh: TriMesh,
     bbox: Aabb,
+    index: XyBins,
+}
+
+/// Triangles binned by the xy cells their xy bounding box overlaps, so that
+/// a point query tests only the triangles above and below it.
+#[derive(Debug, Clone, PartialEq)]
+struct XyBins {
+    min: [f64; 2],
+    cell: [f64; 2],
+    n: [usize; 2],
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl XyBins {
+    fn new(mesh: &TriMesh, bbox: &Aabb) -> Self {
+        // About four triangles per bin on a closed surface.
+        let side = ((mesh.triangles.len() as f64 / 4.0).sqrt().ceil() as usize).clamp(1, 256);
+        let n = [side, side];
+        let min = [bbox.min[0], bbox.min[1]];
+        let ext = bbox.extent();
+        let cell = [
+            (ext[0] / side as f64).max(1e-300),
+            (ext[1] / side as f64).max(1e-300),
+        ];
+        let bin = |x: f64, a: usize| -> usize {
+            (((x - min[a]) / cell[a]).floor().max(0.0) as usize).min(n[a] - 1)
+        };
+        let spans: Vec<[usize; 4]> = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let p = t.map(|v| mesh.positions[v as usize]);
+                let lo = |a: usize| p[0][a].min(p[1][a]).min(p[2][a]);
+                let hi = |a: usize| p[0][a].max(p[1][a]).max(p[2][a]);
+                [bin(lo(0), 0), bin(hi(0), 0), bin(lo(1), 1), bin(hi(1), 1)]
+            })
+            .collect();
+        let mut start = vec![0u32; n[0] * n[1] + 1];
+        for s in &spans {
+            for j in s[2]..=s[3] {
+                for i in s[0]..=s[1] {
+                    start[i + n[0] * j + 1] += 1;
+                }
+            }
+        }
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        let mut items = vec![0u32; start[n[0] * n[1]] as usize];
+        let mut fill = start.clone();
+        for (ti, s) in spans.iter().enumerate() {
+            for j in s[2]..=s[3] {
+                for i in s[0]..=s[1] {
+                    let c = i + n[0] * j;
+                    items[fill[c] as usize] = ti as u32;
+                    fill[c] += 1;
+                }
+            }
+        }
+        Self {
+            min,
+            cell,
+            n,
+            start,
+            items,
+        }
+    }
+
+    /// The triangles whose xy bounding box may contain `(x, y)`.
+    fn at(&self, x: f64, y: f64) -> &[u32] {
+        let i = (((x - self.min[0]) / self.cell[0]).floor().max(0.0) as usize).min(self.n[0] - 1);
+        let j = (((y - self.min[1]) / self.cell[1]).floor().max(0.0) as usize).min(self.n[1] - 1);
+        let c = i + self.n[0] * j;
+        &self.items[self.start[c] as usize..self.start[c + 1] as usize]
+    }
 }
 
 impl ClosedSurface {
@@ -236,7 +312,8 @@ impl ClosedSurface {
         mesh.validate()?;
         mesh.check_closed()?;
         let bbox = mesh.bbox().ok_or(MeshError::NoElements("triangles"))?;
-        Ok(Self { mesh, bbox })
+        let index = XyBins::new(&mesh, &bbox);
+        Ok(Self { mesh, bbox, index })
     }
 
     /// Reads a closed surface (or the boundary of a tet mesh) from a file.
@@ -264,16 +341,18 @@ impl ClosedSurface {
     }
 
     /// Whether `p` lies inside (ray parity; a point on the surface may go
-    /// either way). Costs one pass over the triangles: for many points on a
-    /// grid use [`ClosedSurface::cube_centres_inside`].
+    /// either way). Tests only the triangles binned over `p`'s xy cell; for
+    /// every cube centre of a grid [`ClosedSurface::cube_centres_inside`] is
+    /// faster still.
     pub fn contains(&self, p: [f64; 3]) -> bool {
         let b = &self.bbox;
-        if (0..3).any(|a| p[a] < b.min[a] || p[a] > b.max[a]) {
+        if (0..3).any(|a| !(p[a] >= b.min[a] && p[a] <= b.max[a])) {
             return false;
         }
         let q = [p[0], p[1]];
         let mut n = 0usize;
-        for &t in &self.mesh.triangles {
+        for &t in self.index.at(p[0], p[1]) {
+            let t = self.mesh.triangles[t as usize];
             if let Some(z) = vertical_crossing(&self.mesh.positions, t, q)
                 && z < p[2]
             {

@@ -351,3 +351,34 @@ fn phantom_is_a_realistic_closed_liver() {
         Ok(_) | Err(MeshError::NoActiveCube { .. })
     ));
 }
+
+/// The binned point query agrees with the column-by-column grid
+/// classification (two different indexes over the same parity rule), and
+/// with the volume.
+#[test]
+fn point_query_agrees_with_grid_classification() {
+    let region = ClosedSurface::new(phantom::liver_surface()).unwrap();
+    let (origin, h, cubes) = ([-0.1206, -0.0903, -0.0411], 0.004, [61, 46, 21]);
+    let grid = region.cube_centres_inside(origin, h, cubes);
+    let mut inside = 0;
+    for k in 0..cubes[2] {
+        for j in 0..cubes[1] {
+            for i in 0..cubes[0] {
+                let p = [
+                    origin[0] + (i as f64 + 0.5) * h,
+                    origin[1] + (j as f64 + 0.5) * h,
+                    origin[2] + (k as f64 + 0.5) * h,
+                ];
+                let c = i + cubes[0] * (j + cubes[1] * k);
+                assert_eq!(region.contains(p), grid[c], "{p:?}");
+                inside += grid[c] as usize;
+            }
+        }
+    }
+    let v = inside as f64 * h * h * h;
+    assert!(
+        (v / region.volume_m3() - 1.0).abs() < 0.05,
+        "{v} vs {}",
+        region.volume_m3()
+    );
+}
