@@ -139,3 +139,42 @@ pub fn num(x: f64) -> String {
         format!("{x:e}")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_whole_files_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("hapticell-atomic-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let p = dir.join("sub/a.csv");
+        atomic_write(&p, b"one\n").unwrap();
+        atomic_write(&p, b"two\n").unwrap();
+        assert_eq!(fs::read_to_string(&p).unwrap(), "two\n");
+        let names: Vec<_> = fs::read_dir(dir.join("sub"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1);
+        // A failing writer leaves the old file and no temporary.
+        let r = atomic_with(&p, |tmp| {
+            fs::write(tmp, b"half")?;
+            anyhow::bail!("boom")
+        });
+        assert!(r.is_err());
+        assert_eq!(fs::read_to_string(&p).unwrap(), "two\n");
+        assert_eq!(fs::read_dir(dir.join("sub")).unwrap().count(), 1);
+        // A non-empty folder is refused without force.
+        assert!(OutDir::prepare(&dir, false).is_err());
+        assert!(OutDir::prepare(&dir, true).is_ok());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn numbers_round_trip() {
+        for x in [0.0, 1.0, -1.5e-7, 0.1 + 0.2, f64::MAX, 5e-324] {
+            assert_eq!(num(x).parse::<f64>().unwrap(), x);
+        }
+    }
+}

@@ -922,3 +922,88 @@ fn read_path_csv(file: &Path) -> Result<Vec<[f64; 4]>, String> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(Path::new("t.toml"), text.to_string())
+    }
+
+    const MIN: &str = "[material]\nyoung = 1800.0\npoisson = 0.45\n[domain]\nbox = { min = [0.0, 0.0, 0.0], max = [0.2, 0.2, 0.1] }\nspacing = 0.1\n";
+
+    #[test]
+    fn defaults() {
+        let s = parse(MIN).unwrap();
+        assert_eq!(s.solve, Solve::Static);
+        assert_eq!(s.templates, TemplateKind::Hex);
+        assert_eq!(s.method, Method::Cg);
+        assert_eq!(s.material.density_kg_m3, 1000.0);
+        assert_eq!(s.material.viscosity_pa_s, 0.0);
+        assert!(matches!(
+            s.domain,
+            Domain::Box {
+                cubes: [2, 2, 1],
+                ..
+            }
+        ));
+        let fd = parse(&format!("{MIN}[model]\ntemplates = \"fd\"\n")).unwrap();
+        assert_eq!(fd.method, Method::Jacobi);
+    }
+
+    #[test]
+    fn ramps_and_paths() {
+        let d = Displacement {
+            value_m: [0.0, 0.0, -0.05],
+            velocity_m_s: Some(0.1),
+            start_s: 0.2,
+            components: Components::ALL,
+            region: Region::Sphere {
+                center: [0.0; 3],
+                radius: 1.0,
+            },
+        };
+        assert_eq!(d.fraction_at(0.1), 0.0);
+        assert!((d.fraction_at(0.45) - 0.5).abs() < 1e-12);
+        assert_eq!(d.fraction_at(2.0), 1.0);
+        assert!((d.value_at(0.45)[2] + 0.025).abs() < 1e-12);
+        let step = Displacement {
+            velocity_m_s: None,
+            ..d
+        };
+        assert_eq!(step.fraction_at(0.2), 1.0);
+        let t = Tool {
+            radius_m: 0.01,
+            path: vec![[1.0, 0.0, 0.0, 1.0], [2.0, 1.0, 0.0, 0.0]],
+            device: "falcon".into(),
+        };
+        assert_eq!(t.position_at(0.0), [0.0, 0.0, 1.0]);
+        assert_eq!(t.position_at(1.5), [0.5, 0.0, 0.5]);
+        assert_eq!(t.position_at(9.0), [1.0, 0.0, 0.0]);
+        let l = Load {
+            kind: LoadKind::Force([0.0; 3]),
+            region: d.region,
+            start_s: 0.1,
+            end_s: 0.2,
+        };
+        assert!(!l.active_at(0.05) && l.active_at(0.1) && l.active_at(0.2) && !l.active_at(0.25));
+    }
+
+    #[test]
+    fn errors_name_line_and_key() {
+        let e = parse(&format!(
+            "{MIN}[[probe]]\nname = \"a\"\nat = [0.0, 0.0, \"x\"]\n"
+        ))
+        .unwrap_err();
+        assert_eq!(e.line, Some(9), "{e}");
+        assert_eq!(e.key.as_deref(), Some("probe[0].at[2]"));
+        let e = parse(&format!("{MIN}[[load]]\nforce = [0.0, 0.0, 1.0]\n")).unwrap_err();
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("t.toml:7: `load[0]`: needs a region"),
+            "{e}"
+        );
+    }
+}
