@@ -21,13 +21,15 @@ use super::run::{LiveRun, live, make_scene, prepare_out_dir};
 #[command(
     long_about = "The main job on a built-in default: the phantom liver (20 x 15 x 8 cm) resting \
 on a table, pressed 6 mm deep by a 1 cm spherical tool and released, in the real-time haptic loop \
-(1000 Hz). Writes stats.json and force.csv to the output folder and prints the stats. Works on a \
-fresh checkout with no files of its own.",
+(1000 Hz). Opens the viewer unless --headless (falling back to headless where no display is \
+available); headless, writes stats.json and force.csv to the output folder and prints the stats. \
+Works on a fresh checkout with no files of its own.",
     after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
 )]
 pub struct DemoArgs {
-    /// Run without the viewer (the viewer is not part of this build yet,
-    /// so the demo always runs headless and says so).
+    /// Run without the viewer. Without this flag the viewer opens on the
+    /// built-in demo; where no display is available (or the build has no
+    /// viewer) the demo says so and runs headless.
     #[arg(long)]
     pub headless: bool,
 
@@ -98,6 +100,30 @@ pub fn press_path(d: f64, x: f64, y: f64, z_contact: f64, depth: f64) -> Vec<[f6
     ]
 }
 
+/// Opens the viewer on the built-in demo; `Ok(Some(why))` when it cannot
+/// be opened here (then the demo runs headless).
+#[cfg(feature = "viewer")]
+fn open_viewer(args: &DemoArgs) -> Result<Option<String>> {
+    if !hapticell_viewer::has_display() {
+        return Ok(Some("no display: DISPLAY and WAYLAND_DISPLAY are unset".into()));
+    }
+    let opts = hapticell_viewer::ViewerOptions {
+        rate_hz: args.rate,
+        ..Default::default()
+    };
+    match hapticell_viewer::run(opts) {
+        Ok(()) => Ok(None),
+        Err(hapticell_viewer::ViewerError::Window(why)) => Ok(Some(why)),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// This build has no viewer.
+#[cfg(not(feature = "viewer"))]
+fn open_viewer(_args: &DemoArgs) -> Result<Option<String>> {
+    Ok(Some("this build has no viewer: cargo feature `viewer` off".into()))
+}
+
 /// Runs `hapticell demo`.
 pub fn run(args: DemoArgs) -> Result<()> {
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
@@ -112,8 +138,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
     if !(args.rate.is_finite() && (100.0..=10_000.0).contains(&args.rate)) {
         bail!("--rate {} Hz is out of range: use 100 to 10000", args.rate);
     }
-    if !args.headless && !args.quiet {
-        eprintln!("the viewer is not available in this build: running headless");
+    if !args.headless {
+        if let Some(why) = open_viewer(&args)? {
+            if !args.quiet {
+                eprintln!("the viewer is not available ({why}): running headless");
+            }
+        } else {
+            return Ok(());
+        }
     }
     prepare_out_dir(&args.out, args.force)?;
 
