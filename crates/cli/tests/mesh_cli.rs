@@ -126,9 +126,53 @@ fn human_summary_out_and_vtk() {
     let m = hapticell_mesh::load_model(&model).unwrap();
     assert_eq!(m.embedding.as_ref().unwrap().vertex_count(), 2194);
     assert!((m.input_volume_m3 - 39.27e-6).abs() < 0.01e-6);
-    let vtu_text = std::fs::read_to_string(&vtu).unwrap();
-    assert!(vtu_text.contains("UnstructuredGrid"));
-    assert!(vtu_text.contains(&format!("NumberOfCells=\"{}\"", m.active_count())));
+    // ParaView's format, read back with vtkio: one hexahedron per active
+    // cube, corners in VTK order, a material id per cell.
+    let vtk =
+        vtkio::Vtk::import(&vtu).unwrap_or_else(|e| panic!("vtkio cannot read the .vtu: {e:?}"));
+    let vtkio::model::DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        panic!("not an unstructured grid")
+    };
+    let piece = pieces
+        .into_iter()
+        .next()
+        .unwrap()
+        .into_loaded_piece_data(None)
+        .unwrap();
+    let pts: Vec<f64> = piece.points.cast_into().unwrap();
+    assert_eq!(pts.len() / 3, m.cell_count());
+    let vtkio::model::VertexNumbers::XML {
+        connectivity,
+        offsets,
+    } = piece.cells.cell_verts
+    else {
+        panic!("XML cell numbering expected")
+    };
+    assert_eq!(offsets.len(), m.active_count());
+    assert_eq!(connectivity.len(), 8 * m.active_count());
+    let h = m.spacing_m;
+    for cell in connectivity.chunks(8) {
+        let p = |q: usize| -> [f64; 3] { std::array::from_fn(|a| pts[3 * cell[q] as usize + a]) };
+        // Corner 6 is corner 0 + (h, h, h); corner 1 is + x, 3 is + y, 4 is + z.
+        for (q, d) in [
+            (1, [h, 0.0, 0.0]),
+            (3, [0.0, h, 0.0]),
+            (4, [0.0, 0.0, h]),
+            (6, [h, h, h]),
+        ] {
+            for (a, da) in d.iter().enumerate() {
+                assert!((p(q)[a] - p(0)[a] - da).abs() < 1e-9, "corner {q}");
+            }
+        }
+    }
+    assert_eq!(piece.cells.types.len(), m.active_count());
+    assert!(
+        piece
+            .data
+            .cell
+            .iter()
+            .any(|a| matches!(a, vtkio::model::Attribute::DataArray(d) if d.name == "material"))
+    );
 
     // An existing --out is not overwritten without --force.
     let before = std::fs::read(&model).unwrap();
