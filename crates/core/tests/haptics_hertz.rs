@@ -11,7 +11,7 @@
 //!
 //! Hertz: F = 4/3 E* sqrt(R) d^(3/2), E* = E / (1 - nu^2).
 
-use hapticell_core::haptics::{HapticScene, SceneConfig, StepMode};
+use hapticell_core::haptics::{HapticScene, HoldMode, SceneConfig, StepMode};
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Method, Region, SolveOptions};
 
 const E: f64 = 1800.0;
@@ -19,7 +19,7 @@ const NU: f64 = 0.45;
 
 /// Relative errors `(F - F_hertz) / F_hertz` at each `d/R` of `ratios`, for
 /// a sphere of `cells_per_radius` cells.
-fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
+fn indent(cells_per_radius: usize, ratios: &[f64], hold: HoldMode) -> Vec<(f64, f64, f64)> {
     let h = 1e-3;
     let r = cells_per_radius as f64 * h;
     let n = 3 * cells_per_radius;
@@ -43,6 +43,7 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
     let mut cfg = SceneConfig::new(r);
     cfg.node_radius_m = Some(0.0);
     cfg.mode = StepMode::QuasiStatic;
+    cfg.hold = hold;
     cfg.solve = SolveOptions {
         tolerance: 1e-5,
         max_iterations: 5000,
@@ -106,7 +107,7 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
     );
     for &(ratio, f, err) in &out {
         println!(
-            "R = {cells_per_radius} h: d/R = {ratio:.2}: F = {f:.4e} N, Hertz {:.4e} N, error {:+.1}%",
+            "{hold:?} hold, R = {cells_per_radius} h: d/R = {ratio:.2}: F = {f:.4e} N, Hertz {:.4e} N, error {:+.1}%",
             f / (1.0 + err),
             100.0 * err
         );
@@ -115,9 +116,9 @@ fn indent(cells_per_radius: usize, ratios: &[f64]) -> Vec<(f64, f64, f64)> {
 }
 
 #[test]
-#[ignore = "about a minute: R = 12 h on 50,000 cells; run with --ignored for the report"]
+#[ignore = "about two minutes: R = 12 h on 50,653 cells; run with --ignored for the report"]
 fn hertz_indentation_finer() {
-    for &(ratio, _, err) in &indent(12, &[0.1, 0.2, 0.3]) {
+    for &(ratio, _, err) in &indent(12, &[0.1, 0.2, 0.3], HoldMode::NoSlip) {
         assert!(err.abs() < 0.2, "R = 12h, d/R = {ratio}: error {err}");
     }
 }
@@ -125,8 +126,8 @@ fn hertz_indentation_finer() {
 #[test]
 fn hertz_indentation_within_20_percent_and_converging() {
     let ratios = [0.1, 0.2, 0.3];
-    let coarse = indent(4, &ratios);
-    let fine = indent(8, &ratios);
+    let coarse = indent(4, &ratios, HoldMode::NoSlip);
+    let fine = indent(8, &ratios, HoldMode::NoSlip);
     let worst = |v: &[(f64, f64, f64)]| v.iter().map(|x| x.2.abs()).fold(0.0, f64::max);
     for &(ratio, _, err) in &fine {
         assert!(err.abs() < 0.2, "R = 8h, d/R = {ratio}: error {err}");
@@ -137,4 +138,23 @@ fn hertz_indentation_within_20_percent_and_converging() {
         worst(&fine),
         worst(&coarse)
     );
+}
+
+#[test]
+#[ignore = "about three minutes: the frictionless hold at R = 4, 8, 12 h; run with --ignored"]
+fn hertz_indentation_normal_axis_hold() {
+    let ratios = [0.1, 0.2, 0.3];
+    let runs: Vec<_> = [4, 8, 12]
+        .iter()
+        .map(|&c| indent(c, &ratios, HoldMode::NormalAxis))
+        .collect();
+    for run in &runs {
+        for &(ratio, _, err) in run {
+            assert!(err.abs() < 0.2, "d/R = {ratio}: error {err}");
+        }
+    }
+    // Converged in h: R = 8 h and R = 12 h agree to 2% of Hertz.
+    for (a, b) in runs[1].iter().zip(&runs[2]) {
+        assert!((a.2 - b.2).abs() < 0.02, "{a:?} vs {b:?}");
+    }
 }

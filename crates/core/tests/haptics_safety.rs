@@ -5,7 +5,7 @@
 mod haptics_common;
 
 use hapticell_core::haptics::{
-    CouplingConfig, DeviceSpec, Fault, HapticScene, InjectedFault, SceneConfig, StepMode,
+    CouplingConfig, DeviceSpec, Fault, HapticScene, HoldMode, InjectedFault, SceneConfig, StepMode,
 };
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, NodeId, Region};
 use haptics_common::len;
@@ -45,6 +45,7 @@ proptest! {
         budget in 1usize..40,
         quasi in any::<bool>(),
         log_dt in -4.0f64..-2.0,
+        axis_hold in any::<bool>(),
     ) {
         let h = 0.01;
         let eta = if viscous { 10f64.powf(log_eta) } else { 0.0 };
@@ -57,6 +58,7 @@ proptest! {
         cfg.pipeline.ramp_in_s = ramp;
         cfg.pipeline.max_force_rate_n_per_s = Some(10f64.powf(log_rate));
         cfg.pipeline.coupling = coupled.then(|| CouplingConfig::for_device(&device));
+        cfg.hold = if axis_hold { HoldMode::NormalAxis } else { HoldMode::NoSlip };
         let mut scene = HapticScene::new(block(mat, h), cfg).unwrap();
         let dt = 10f64.powf(log_dt);
         let top = 0.03 + scene.contact_radius_m();

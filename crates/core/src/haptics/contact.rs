@@ -74,6 +74,58 @@ pub struct Resolution {
     pub indentation_m: f64,
 }
 
+/// Which components of a touched cell the contact holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HoldMode {
+    /// Every component the scenario left free, at the radial projection
+    /// onto the tool (no slip within a tick).
+    #[default]
+    NoSlip,
+    /// Only the free component along the axis closest to the tool's normal
+    /// at the cell, moved onto the tool's surface along that axis; the other
+    /// two stay free, so the cell slides over the tool without friction (up
+    /// to the tilt of the normal from that axis, at most 54.7 degrees).
+    NormalAxis,
+}
+
+/// The components to hold and the held position (m) of a cell at `q`
+/// (rest position `rest`) on the contact sphere `(c, r_c)`, holding only
+/// components of `free`; `None` if it holds nothing.
+fn hold_target(
+    mode: HoldMode,
+    q: [f64; 3],
+    c: [f64; 3],
+    r_c: f64,
+    rest: [f64; 3],
+    free: Components,
+) -> Option<(Components, [f64; 3])> {
+    if free == Components::NONE {
+        return None;
+    }
+    let radial = project_to_sphere(q, c, r_c, outward(rest, c));
+    match mode {
+        HoldMode::NoSlip => Some((free, radial)),
+        HoldMode::NormalAxis => {
+            let n = outward(q, c);
+            let axis = (0..3)
+                .filter(|&a| free.has(a))
+                .max_by(|&a, &b| n[a].abs().total_cmp(&n[b].abs()))?;
+            let mut t = q;
+            let lateral: f64 = (0..3)
+                .filter(|&b| b != axis)
+                .map(|b| (q[b] - c[b]) * (q[b] - c[b]))
+                .sum();
+            let rad = r_c * r_c - lateral;
+            t[axis] = if rad > 0.0 {
+                c[axis] + n[axis].signum() * rad.sqrt()
+            } else {
+                radial[axis]
+            };
+            Some((Components(1 << axis), t))
+        }
+    }
+}
+
 /// The set of held cells, preallocated.
 #[derive(Debug, Clone)]
 pub struct ContactSet {
@@ -85,6 +137,8 @@ pub struct ContactSet {
     pub overflow: u64,
     /// `f_release` of the release rule (N).
     pub release_threshold_n: f64,
+    /// Which components a touched cell is held in.
+    pub hold: HoldMode,
 }
 
 /// The point of the sphere `(c, r)` nearest `q`, radially; `fallback` (a
@@ -111,6 +165,7 @@ impl ContactSet {
             capacity,
             overflow: 0,
             release_threshold_n: 0.0,
+            hold: HoldMode::NoSlip,
         }
     }
 
@@ -146,7 +201,14 @@ impl ContactSet {
         for h in &mut self.held {
             let u = cnn.displacement(h.node);
             let q = add(h.rest_m, u);
-            let target = project_to_sphere(q, c, r_c, outward(h.rest_m, c));
+            let free = Components(h.comps.0 | (Components::ALL.0 & !cnn.fixed(h.node).0));
+            let Some((comps, target)) = hold_target(self.hold, q, c, r_c, h.rest_m, free) else {
+                continue;
+            };
+            if comps != h.comps {
+                cnn.release_components(h.node, h.comps);
+                h.comps = comps;
+            }
             h.target_m = sub(target, h.rest_m);
             cnn.fix(h.node, h.comps, h.target_m);
         }
@@ -169,15 +231,14 @@ impl ContactSet {
             return false;
         }
         let scenario = cnn.fixed(n);
-        let comps = Components(Components::ALL.0 & !scenario.0);
-        if comps == Components::NONE {
+        let free = Components(Components::ALL.0 & !scenario.0);
+        let Some((comps, target)) = hold_target(self.hold, q, c, r_c, rest_m, free) else {
             return false;
-        }
+        };
         if self.held.len() >= self.capacity {
             self.overflow += 1;
             return false;
         }
-        let target = project_to_sphere(q, c, r_c, outward(rest_m, c));
         let target_m = sub(target, rest_m);
         cnn.fix(n, comps, target_m);
         self.is_held[n.index()] = true;

@@ -68,7 +68,7 @@ use crate::real::Real;
 use crate::solver::{Method, SolveOptions, SolveReport};
 
 use super::collision::{DEFAULT_BUCKET_NODES, SurfaceIndex, dist2};
-use super::contact::ContactSet;
+use super::contact::{ContactSet, HoldMode};
 use super::device::{DeviceError, DeviceSpec};
 use super::force::{ForcePipeline, PipelineConfig, Stages};
 use super::metrics::SessionMetrics;
@@ -104,6 +104,8 @@ pub struct SceneConfig {
     /// `f_release` of the no-sticking rule (N), see
     /// [`crate::haptics::contact`].
     pub release_threshold_n: f64,
+    /// Which components of a touched cell the contact holds.
+    pub hold: HoldMode,
     /// Largest number of held cells; `None` takes
     /// `8 pi (r_c / h + 1)^2 + 64` (a sphere's surface in cells, four times
     /// over), at most the number of surface cells.
@@ -133,6 +135,7 @@ impl SceneConfig {
             mode: StepMode::Dynamic,
             safe_force_n: 4.0,
             release_threshold_n: 0.0,
+            hold: HoldMode::NoSlip,
             max_contacts: None,
             max_tracked_displacement_m: None,
             reset_on_fault: false,
@@ -316,6 +319,7 @@ impl<T: Real> HapticScene<T> {
         .max(1);
         let mut contacts = ContactSet::new(capacity, cnn.lattice().len());
         contacts.release_threshold_n = config.release_threshold_n;
+        contacts.hold = config.hold;
         Ok(Self {
             pipeline: ForcePipeline::new(config.pipeline, config.device),
             metrics: SessionMetrics::new(config.safe_force_n),
