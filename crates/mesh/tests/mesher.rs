@@ -114,6 +114,14 @@ fn box_meshes_give_the_paper_cube() {
         };
         let f = voxelize_path(&p, 0.1, Units::M, &opts).unwrap();
         assert_eq!(f.active, m.active);
+        // The surface path on the box's boundary, whose faces lie exactly
+        // on grid planes, keeps the same cubes.
+        let surface = read_path(&p, Units::M).unwrap().surface();
+        surface.check_closed().unwrap();
+        assert!((surface.enclosed_volume() - 0.5).abs() < 1e-9);
+        let s = voxelize_mesh(&Mesh::Surface(surface), 0.1, &VoxelizeOptions::default()).unwrap();
+        assert_eq!(s.cubes, [10, 10, 5], "{name} surface");
+        assert_eq!(s.active, m.active, "{name} surface");
     }
 }
 
