@@ -264,7 +264,7 @@ fn simulate(
             progress.inc();
             rec.record(&model, &model.cnn, 0.0, 1.0);
             if let Some(m) = &mesh {
-                out.write("result.vtu", m.render(&model.cnn, None).as_bytes())?;
+                out.write("result.vtu", m.render(&model.cnn, None, true).as_bytes())?;
                 files.push("result.vtu".into());
             }
             solve_json = json!({
@@ -307,11 +307,18 @@ fn simulate(
             };
             let n = steps(dt_s, duration_s);
             let every = ((output_every_s / dt_s).round() as u64).max(1);
+            // VTK frames: every `vtk_every`, or at the output times but at
+            // most about 50 of them (an ASCII frame of a large model is
+            // megabytes).
+            let vtk_every = match sc.vtk_every_s {
+                Some(v) => ((v / dt_s).round() as u64).max(1),
+                None => every.max(n.div_ceil(50)),
+            };
             let mut frames: Vec<(f64, String)> = Vec::new();
             let frame = |cnn: &Cnn<f64>, t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
                 if let Some(m) = mesh.as_ref().filter(|_| sc.vtk_frames) {
                     let name = format!("frames/frame_{:06}.vtu", frames.len());
-                    out.write(&name, m.render(cnn, Some(t)).as_bytes())?;
+                    out.write(&name, m.render(cnn, Some(t), false).as_bytes())?;
                     frames.push((t, name));
                 }
                 Ok(())
@@ -343,13 +350,16 @@ fn simulate(
                 progress.inc();
                 if s % every == 0 || s == n {
                     rec.record(&model, engine.cnn(), t, first_fraction(&model, t));
+                }
+                if s % vtk_every == 0 || s == n {
                     frame(engine.cnn(), t, &mut frames)?;
                 }
             }
             if let Some(m) = &mesh {
                 out.write(
                     "result.vtu",
-                    m.render(engine.cnn(), Some(n as f64 * dt_s)).as_bytes(),
+                    m.render(engine.cnn(), Some(n as f64 * dt_s), true)
+                        .as_bytes(),
                 )?;
                 files.push("result.vtu".into());
                 if sc.vtk_frames {
@@ -370,6 +380,7 @@ fn simulate(
                 "dt": dt_s,
                 "duration": n as f64 * dt_s,
                 "output_every": every as f64 * dt_s,
+                "vtk_every": vtk_every as f64 * dt_s,
                 "iterations": stats.iterations,
                 "relative_residual": stats.last_residual,
                 "max_relative_residual": stats.max_residual,

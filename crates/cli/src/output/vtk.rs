@@ -91,8 +91,10 @@ impl VtkMesh {
         g
     }
 
-    /// The `.vtu` text of the current state of `cnn`.
-    pub fn render(&self, cnn: &Cnn<f64>, time_s: Option<f64>) -> String {
+    /// The `.vtu` text of the current state of `cnn`; `tensors` adds the
+    /// `strain` and `stress` cell data (frames of a time series leave them
+    /// out to stay small).
+    pub fn render(&self, cnn: &Cnn<f64>, time_s: Option<f64>, tensors: bool) -> String {
         let mut s = String::with_capacity(200 * self.points.len() + 400 * self.hexes.len());
         let np = self.points.len();
         let nc = self.hexes.len();
@@ -147,7 +149,11 @@ impl VtkMesh {
         }
         s.push_str("\n</DataArray>\n</PointData>\n");
 
-        s.push_str("<CellData Tensors=\"stress\" Scalars=\"von_mises_stress\">\n");
+        s.push_str(if tensors {
+            "<CellData Tensors=\"stress\" Scalars=\"von_mises_stress\">\n"
+        } else {
+            "<CellData Scalars=\"von_mises_stress\">\n"
+        });
         let mats = cnn.grid().materials();
         let mut strain = String::new();
         let mut stress = String::new();
@@ -174,14 +180,16 @@ impl VtkMesh {
             let _ = writeln!(stress, "{}", line(&sig));
             let _ = write!(vm, "{} ", num(von_mises));
         }
-        let _ = write!(
-            s,
-            "<DataArray type=\"Float64\" Name=\"strain\" NumberOfComponents=\"9\" format=\"ascii\">\n{strain}</DataArray>\n"
-        );
-        let _ = write!(
-            s,
-            "<DataArray type=\"Float64\" Name=\"stress\" NumberOfComponents=\"9\" format=\"ascii\">\n{stress}</DataArray>\n"
-        );
+        if tensors {
+            let _ = write!(
+                s,
+                "<DataArray type=\"Float64\" Name=\"strain\" NumberOfComponents=\"9\" format=\"ascii\">\n{strain}</DataArray>\n"
+            );
+            let _ = write!(
+                s,
+                "<DataArray type=\"Float64\" Name=\"stress\" NumberOfComponents=\"9\" format=\"ascii\">\n{stress}</DataArray>\n"
+            );
+        }
         let _ = write!(
             s,
             "<DataArray type=\"Float64\" Name=\"von_mises_stress\" format=\"ascii\">\n{vm}\n</DataArray>\n"

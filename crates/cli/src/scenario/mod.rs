@@ -238,8 +238,10 @@ pub struct Scenario {
     pub region_materials: Vec<Placed<RegionMaterial>>,
     /// Loading velocities of a sweep (m/s).
     pub sweep_velocities: Option<Vec<f64>>,
-    /// Whether dynamic runs write a `.vtu` per output time.
+    /// Whether dynamic runs write `.vtu` frames.
     pub vtk_frames: bool,
+    /// Time between VTK frames (s), if given.
+    pub vtk_every_s: Option<f64>,
 }
 
 /// Euclidean norm.
@@ -445,6 +447,15 @@ impl Scenario {
             (Some(raw::RawMethod::Jacobi), _) | (None, TemplateKind::Fd) => Method::Jacobi,
         };
         let dynamic = matches!(solve, Solve::Dynamic { .. });
+
+        if let Some(v) = raw.output.vtk_every
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(src.error(
+                &KeyPath::root("output").key("vtk_every"),
+                format!("must be a positive time in seconds, got {v}"),
+            ));
+        }
 
         // Supports.
         let mut fixed = Vec::new();
@@ -676,6 +687,7 @@ impl Scenario {
             region_materials,
             sweep_velocities,
             vtk_frames: raw.output.vtk_frames.unwrap_or(true),
+            vtk_every_s: raw.output.vtk_every,
         })
     }
 

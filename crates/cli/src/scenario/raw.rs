@@ -50,6 +50,9 @@ pub struct RawOutput {
     /// Dynamic runs: a `.vtu` per output time (default true); false writes
     /// only the final `result.vtu`.
     pub vtk_frames: Option<bool>,
+    /// Time between VTK frames (s); default `output_every`, made coarser
+    /// so that a run writes at most about 100 frames.
+    pub vtk_every: Option<f64>,
 }
 
 /// `[material]` and the material keys of `[[region_material]]`.
