@@ -758,3 +758,67 @@ output_every = 0.01
     assert!(s["tool"]["peak_force_n"].as_f64().unwrap() > 0.0);
     assert!(out.join("tool.png").is_file());
 }
+
+/// A mesh-shaped `[[region_material]]`: the cubes of a box whose centres lie
+/// inside the SOFA liver's closed surface get the second material, the same
+/// cubes as hapticell-mesh's `ClosedSurface::contains` says. Skipped when
+/// the shared data is absent.
+#[test]
+fn mesh_shaped_region_material_follows_the_surface() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver.obj");
+    if !data.is_file() {
+        eprintln!("skipped: {} is absent", data.display());
+        return;
+    }
+    let dir = tmp("mesh-material");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("inclusion.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"
+[material]
+young = 1800.0
+poisson = 0.45
+
+[domain]
+box = {{ min = [-0.05, 0.0, -0.02], max = [0.02, 0.055, 0.03] }}
+spacing = 0.005
+
+[[region_material]]
+mesh = "{}"
+units = "cm"
+young = 18000.0
+poisson = 0.45
+
+[[fixed]]
+box = {{ min = [-1.0, -1.0, -1.0], max = [1.0, 1.0, -0.02] }}
+
+[[load]]
+force = [0.0, 0.0, -0.01]
+box = {{ min = [-1.0, -1.0, 0.03], max = [1.0, 1.0, 0.03] }}
+"#,
+            data.display()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    ok(&simulate(&file, &out, &["--no-plots", "-q"]));
+    let surface =
+        hapticell_mesh::ClosedSurface::from_path(&data, hapticell_mesh::Units::Cm).unwrap();
+    let vtu = read_vtu(&out.join("result.vtu"));
+    let ids = &vtu.cell["material"].1;
+    assert_eq!(ids.len(), 14 * 11 * 10);
+    let mut inside = 0;
+    for (c, &id) in ids.iter().enumerate() {
+        let q: Vec<[f64; 3]> = (0..8)
+            .map(|k| vtu.points[vtu.connectivity[8 * c + k] as usize])
+            .collect();
+        let centre: [f64; 3] = std::array::from_fn(|a| q.iter().map(|p| p[a]).sum::<f64>() / 8.0);
+        let expect = surface.contains(centre);
+        assert_eq!(id == 1.0, expect, "cube {c} at {centre:?}");
+        inside += usize::from(expect);
+    }
+    assert!(inside > 50, "{inside} cubes inside the liver");
+    assert_eq!(json(&out.join("summary.json"))["materials"], 2);
+}
