@@ -25,7 +25,7 @@ fn block(mat: Material, h: f64) -> Cnn<f32> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn force_never_exceeds_device_maximum(
