@@ -546,7 +546,7 @@ impl ViewerApp {
     fn plots(&mut self, ui: &mut egui::Ui) {
         let t_end = self.history.back().map_or(0.0, |s| s.t_s);
         let width = (ui.available_width() - 8.0) / 2.0;
-        let height = ui.available_height();
+        let height = ui.available_height().max(170.0);
         let pts = |f: &dyn Fn(&Sample) -> f64| -> PlotPoints<'static> {
             self.history.iter().map(|s| [s.t_s, f(s)]).collect()
         };
@@ -784,6 +784,7 @@ impl eframe::App for ViewerApp {
             });
         egui::Panel::bottom("plots")
             .resizable(true)
+            .min_size(190.0)
             .default_size(230.0)
             .show(ui, |ui| self.plots(ui));
         egui::CentralPanel::default()

@@ -99,14 +99,7 @@ impl VisualModel {
                 }
             })
             .collect();
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for p in &rest_m {
-            for a in 0..3 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+        let (lo, hi) = bounds(&rest_m);
         Some(Self {
             rest_m,
             triangles,
@@ -116,6 +109,40 @@ impl VisualModel {
             spacing_m: h as f32,
             bounds_m: (lo, hi),
         })
+    }
+
+    /// The graphical model of the mesher's surface embedding, for `cnn`
+    /// built on the same grid as the embedding's voxel model.
+    pub fn from_embedding<T: Real>(
+        cnn: &Cnn<T>,
+        emb: &hapticell_mesh::SurfaceEmbedding,
+    ) -> Option<Self> {
+        let lattice = cnn.lattice();
+        let nodes = cnn.grid().nodes();
+        let mut corners = Vec::with_capacity(emb.vertex_count());
+        let mut weights = Vec::with_capacity(emb.vertex_count());
+        for v in 0..emb.vertex_count() {
+            let c = emb.corner_nodes(v);
+            if c.iter().any(|n| (0..3).any(|a| n[a] >= nodes[a])) {
+                return None;
+            }
+            corners.push(c.map(|n| lattice.padded_ijk(n[0], n[1], n[2]) as u32));
+            weights.push(emb.weights(v).map(|w| w as f32));
+        }
+        let rest_m: Vec<Vec3> = emb
+            .rest_positions()
+            .iter()
+            .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
+            .collect();
+        let triangles = emb.triangles().iter().flatten().copied().collect();
+        let mut m = Self::embed(cnn, Vec::new(), Vec::new())?;
+        let (lo, hi) = bounds(&rest_m);
+        m.rest_m = rest_m;
+        m.triangles = triangles;
+        m.corners = corners;
+        m.weights = weights;
+        m.bounds_m = (lo, hi);
+        Some(m)
     }
 
     /// The deformed surface for the padded displacement field `u_m` (m):
@@ -138,6 +165,18 @@ impl VisualModel {
             mag.push(d.length());
         }
     }
+}
+
+fn bounds(p: &[Vec3]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in p {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (lo, hi)
 }
 
 /// A closed ellipsoid surface with semi-axes `radii_m` about `center_m`:

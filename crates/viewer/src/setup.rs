@@ -3,9 +3,12 @@
 //! is the built-in liver-like default.
 
 use glam::Vec3;
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, NodeId};
+use hapticell_core::{Cnn, CnnParams, Components, Material, NodeId};
 
-use crate::model::{VisualModel, ellipsoid_surface};
+use crate::model::VisualModel;
+
+/// Cube edge of the built-in demo (m), as `hapticell demo`'s default.
+pub const DEMO_SPACING_M: f64 = 0.02;
 
 /// A model ready to be opened by the viewer.
 #[derive(Debug, Clone)]
@@ -17,6 +20,8 @@ pub struct Setup {
     /// The surface drawn (rest positions in m, triangles); `None` draws the
     /// boundary faces of the active cubes.
     pub surface: Option<(Vec<Vec3>, Vec<u32>)>,
+    /// The mesher's surface embedding (takes precedence over `surface`).
+    pub embedding: Option<hapticell_mesh::SurfaceEmbedding>,
     /// Tool sphere radius (m).
     pub tool_radius_m: f64,
     /// Where the tool starts, clear of the tissue (m).
@@ -42,67 +47,73 @@ pub enum SetupError {
 }
 
 impl Setup {
-    /// The built-in demo: a liver-sized soft ellipsoid (18 x 12 x 7 cm,
-    /// Table 1 material, 1 cm cubes) resting on its fixed bottom layer, and
-    /// a 1 cm tool above the middle of its top.
+    /// The built-in demo at the command line's default spacing (2 cm).
     pub fn demo() -> Result<Self, SetupError> {
-        let h = 0.01;
-        let radii = Vec3::new(0.09, 0.06, 0.035);
-        let center = Vec3::new(0.1, 0.07, 0.045);
-        let cubes = [20, 14, 9];
-        let grid = Grid::new_box([0.0; 3], h, cubes, Material::liver())
+        Self::demo_with(DEMO_SPACING_M)
+    }
+
+    /// The built-in demo, as `hapticell demo` sets it up: the phantom liver
+    /// (`hapticell_mesh::phantom`, 20 x 15 x 8 cm, Table 1 material) at
+    /// cube edge `spacing_m`, resting on a table (its lowest layer of cells
+    /// fixed), and a 1 cm tool above the top of the right lobe's centre.
+    /// The scripted press goes 12 mm past first contact.
+    pub fn demo_with(spacing_m: f64) -> Result<Self, SetupError> {
+        let h = spacing_m;
+        if !(h.is_finite() && (0.002..=0.04).contains(&h)) {
+            return Err(SetupError::Build(format!(
+                "spacing {h} m: use 0.002 to 0.04 m"
+            )));
+        }
+        let model = hapticell_mesh::phantom::try_liver(h)
+            .map_err(|e| SetupError::Build(format!("liver phantom at spacing {h} m: {e}")))?;
+        let grid = model
+            .to_grid(vec![Material::liver()])
             .map_err(|e| SetupError::Build(e.to_string()))?;
-        let inside = |p: [f64; 3]| {
-            let q = (Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32) - center) / radii;
-            q.length_squared() <= 1.0
-        };
-        let active: Vec<bool> = (0..grid.cube_count())
-            .map(|c| {
-                let [i, j, k] = grid.cube_ijk(c);
-                inside(grid.cube_center(i, j, k))
-            })
-            .collect();
-        let grid = Grid::from_parts(
-            grid.origin_m(),
-            h,
-            cubes,
-            active,
-            vec![0; grid.cube_count()],
-            vec![Material::liver()],
-        )
-        .map_err(|e| SetupError::Build(e.to_string()))?;
         let mut cnn =
             Cnn::new(grid, CnnParams::default()).map_err(|e| SetupError::Build(e.to_string()))?;
         let cells: Vec<NodeId> = cnn.cells().collect();
         if cells.is_empty() {
             return Err(SetupError::Empty);
         }
-        let zmin = cells
+        let z_min = cells
             .iter()
             .map(|&n| cnn.position(n)[2])
             .fold(f64::INFINITY, f64::min);
         for &n in &cells {
-            if cnn.position(n)[2] <= zmin + 1.5 * h {
+            if cnn.position(n)[2] <= z_min + 0.5 * h {
                 cnn.fix(n, Components::ALL, [0.0; 3]);
             }
         }
-        let (pos, tri) = ellipsoid_surface(center, radii * 0.97, 40, 72);
-        let top = [
-            center.x as f64,
-            center.y as f64,
-            (center.z + radii.z) as f64,
-        ];
-        let probe = cnn
-            .nearest_cell([top[0], top[1], top[2] - h])
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for &n in &cells {
+            let p = cnn.position(n);
+            for a in 0..2 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+        let top = cells
+            .iter()
+            .map(|&n| (n, cnn.position(n)))
+            .filter(|(_, p)| (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h)
+            .max_by(|a, b| a.1[2].total_cmp(&b.1[2]))
             .ok_or(SetupError::Empty)?;
+        let (probe, z_top) = (top.0, top.1[2]);
         let r = 0.01;
+        let z_contact = z_top + r + 0.5 * h;
         Ok(Self {
-            label: "demo liver (built-in)".into(),
+            label: format!(
+                "demo liver phantom, h = {} cm, {} nodes",
+                h * 100.0,
+                cells.len()
+            ),
             cnn,
-            surface: Some((pos, tri)),
+            surface: None,
+            embedding: model.embedding,
             tool_radius_m: r,
-            tool_start_m: [top[0], top[1], top[2] + r + 0.01],
-            press_to_m: [top[0], top[1], top[2] + r - 0.015],
+            tool_start_m: [cx, cy, z_contact + 0.01],
+            press_to_m: [cx, cy, z_contact - 0.012],
             probe,
         })
     }
@@ -110,6 +121,9 @@ impl Setup {
     /// The graphical model: the surface embedded in the cubes, or the
     /// boundary faces of the active cubes.
     pub fn visual(&self) -> Result<VisualModel, SetupError> {
+        if let Some(e) = &self.embedding {
+            return VisualModel::from_embedding(&self.cnn, e).ok_or(SetupError::SurfaceOutside);
+        }
         let (pos, tri) = match &self.surface {
             Some((p, t)) => (p.clone(), t.clone()),
             None => cube_boundary(&self.cnn),
@@ -172,6 +186,7 @@ pub fn cube_boundary(cnn: &Cnn<f64>) -> (Vec<Vec3>, Vec<u32>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hapticell_core::Grid;
 
     #[test]
     fn demo_builds_with_fixed_bottom_and_tool_above() {
