@@ -190,7 +190,8 @@ fn demo_is_drawn_and_the_press_shows_where_the_tool_is() {
         "tool at {:?} is outside the view",
         pressed.tool
     );
-    let r = 60.0;
+    // About 1.5 tool radii on screen at this window size.
+    let r = 0.06 * (y1 - y0) as f64;
     let (mut near, mut near_n, mut far, mut far_n) = (0usize, 0usize, 0usize, 0usize);
     for y in y0..y1 {
         for x in x0..x1 {

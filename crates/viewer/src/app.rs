@@ -707,7 +707,7 @@ impl ViewerApp {
         let f = &self.frame;
         let fm = f.force_n.iter().map(|x| x * x).sum::<f64>().sqrt();
         format!(
-            "{{\"screenshot\":{:?},\"frames\":{},\"fps\":{:.2},\"haptic_hz\":{:.2},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{}}}",
+            "{{\"screenshot\":{:?},\"frames\":{},\"fps\":{:.2},\"haptic_hz\":{:.2},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{},\"adapter\":{:?}}}",
             path.display().to_string(),
             self.frames,
             self.fps(),
@@ -717,7 +717,8 @@ impl ViewerApp {
             f.tool_m[0],
             f.tool_m[1],
             f.tool_m[2],
-            f.contact
+            f.contact,
+            crate::ADAPTER.get().cloned().unwrap_or_default()
         )
     }
 }

@@ -100,6 +100,9 @@ pub enum ViewerError {
     Options(String),
 }
 
+/// The GPU adapter the window renders with, once it is open.
+pub(crate) static ADAPTER: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
 /// Whether a display to open a window on is configured (`DISPLAY` or
 /// `WAYLAND_DISPLAY`).
 pub fn has_display() -> bool {
@@ -157,6 +160,8 @@ pub fn run_with(
                     .wgpu_render_state
                     .as_ref()
                     .ok_or("the wgpu renderer did not start")?;
+                let info = rs.adapter.get_info();
+                let _ = ADAPTER.set(format!("{} ({:?})", info.name, info.backend));
                 let renderer = render::SceneRenderer::new(&rs.device, rs.target_format, msaa);
                 rs.renderer.write().callback_resources.insert(renderer);
                 let app = app::ViewerApp::new(opts, setup, loader, shot)?;
