@@ -194,6 +194,7 @@ struct ControlInner {
     stop: AtomicBool,
     reset: AtomicBool,
     ticks: AtomicU64,
+    t0_ns: AtomicU64,
 }
 
 impl Control {
@@ -209,6 +210,15 @@ impl Control {
     /// Ticks done so far.
     pub fn ticks(&self) -> u64 {
         self.inner.ticks.load(Ordering::Relaxed)
+    }
+    /// `CLOCK_MONOTONIC` time (ns) of tick 0's deadline: tick `k` is
+    /// scheduled at `t0 + k * period` (skipped slots aside). `None` until
+    /// the haptic thread has started.
+    pub fn schedule_origin_ns(&self) -> Option<u64> {
+        match self.inner.t0_ns.load(Ordering::Acquire) {
+            0 => None,
+            t => Some(t),
+        }
     }
 }
 
@@ -570,6 +580,7 @@ fn haptic_loop(
     }
 
     let t0 = clock::mono_ns() + period_ns;
+    ctl.inner.t0_ns.store(t0, Ordering::Release);
     let mut slot: u64 = 0;
     let mut tick: u64 = 0;
     let (mut prev_start, mut last_scheduled) = (0u64, t0);

@@ -137,10 +137,18 @@ fn udp_client_process_drives_the_loop() {
 
     // Kill the client: the force goes to zero within the timeout.
     child.kill().unwrap();
-    let kill_tick = ctl.ticks();
+    let kill_ns = hapticell_rt::clock::mono_ns();
+    let kill_count = ctl.ticks();
+    // Also the slot the schedule was at when the client died: a loop that
+    // runs late catches up, so counting from ctl.ticks() alone would charge
+    // the watchdog for the loop's own lag; the schedule is wall time.
+    let origin = ctl.schedule_origin_ns().unwrap();
+    let kill_sched = (kill_ns - origin) / 1_000_000;
     child.wait().unwrap();
     let t0 = Instant::now();
-    while ctl.ticks() < kill_tick + timeout_ticks + 200 && t0.elapsed() < Duration::from_secs(10) {
+    while ctl.ticks() < kill_count.max(kill_sched) + timeout_ticks + 200
+        && t0.elapsed() < Duration::from_secs(10)
+    {
         std::thread::sleep(Duration::from_millis(5));
     }
     assert_eq!(run.tool().force_n, [0.0; 3]);
@@ -153,6 +161,13 @@ fn udp_client_process_drives_the_loop() {
         .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
         .collect();
     assert_eq!(fz.len() as u64, report.ticks);
+    // With skipped slots tick indices fall behind the schedule: then only
+    // the (conservative) count is meaningful.
+    let kill_tick = if report.skipped_slots == 0 {
+        kill_sched.max(kill_count)
+    } else {
+        kill_count
+    };
     let first_zero = (kill_tick as usize..fz.len())
         .find(|&i| fz[i..].iter().all(|&f| f == 0.0))
         .expect("the force reached zero and stayed there");
