@@ -29,7 +29,7 @@ const ARROW: [f32; 4] = [1.0, 0.85, 0.15, 1.0];
 const NODE: [f32; 4] = [0.55, 0.75, 0.95, 1.0];
 const FIXED: [f32; 4] = [0.95, 0.25, 0.25, 1.0];
 /// Seconds of history in the plots.
-const HISTORY_S: f64 = 10.0;
+const HISTORY_S: f64 = 30.0;
 
 /// One row of the plot history.
 #[derive(Debug, Clone, Copy)]
