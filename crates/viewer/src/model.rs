@@ -75,6 +75,16 @@ impl VisualModel {
                 }
             }
             let (c, _) = best?;
+            // Distance (in cubes) from the vertex to the chosen cube's box.
+            let out2: f64 = (0..3)
+                .map(|a| {
+                    let lo = c[a] as f64;
+                    (lo - f[a]).max(f[a] - (lo + 1.0)).max(0.0).powi(2)
+                })
+                .sum();
+            if out2 > 4.0 {
+                return None;
+            }
             let t: [f64; 3] = std::array::from_fn(|a| (f[a] - c[a] as f64).clamp(0.0, 1.0));
             let mut cs = [0u32; 8];
             let mut ws = [0f32; 8];
