@@ -31,6 +31,9 @@ const FIXED: [f32; 4] = [0.95, 0.25, 0.25, 1.0];
 /// Seconds of history in the plots.
 const HISTORY_S: f64 = 30.0;
 
+/// A tool path: `(t s, position m)` rows.
+type ToolPath = Vec<(f64, [f64; 3])>;
+
 /// One row of the plot history.
 #[derive(Debug, Clone, Copy)]
 struct Sample {
@@ -69,8 +72,8 @@ pub(crate) struct ViewerApp {
     shot_image: Arc<Mutex<Option<Arc<egui::ColorImage>>>>,
     shot_requested: bool,
     shot_result: ShotResult,
-    recording: Option<(Instant, Vec<(f64, [f64; 3])>)>,
-    replay: Option<(Instant, Vec<(f64, [f64; 3])>)>,
+    recording: Option<(Instant, ToolPath)>,
+    replay: Option<(Instant, ToolPath)>,
     record_path: String,
     open_path: String,
     message: String,
@@ -334,7 +337,7 @@ fn write_path_csv(path: &str, rows: &[(f64, [f64; 3])]) -> Result<(), String> {
 }
 
 /// Reads a `t,x,y,z` CSV (a header line allowed) of increasing times.
-pub fn read_path_csv(text: &str) -> Result<Vec<(f64, [f64; 3])>, String> {
+pub fn read_path_csv(text: &str) -> Result<ToolPath, String> {
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
