@@ -7,6 +7,7 @@ use clap::Args;
 
 /// Options of `hapticell view`.
 #[derive(Debug, Args)]
+#[cfg_attr(not(feature = "viewer"), allow(dead_code))]
 pub struct ViewArgs {
     /// Scenario file (TOML); without it the built-in demo liver.
     pub scenario: Option<PathBuf>,
