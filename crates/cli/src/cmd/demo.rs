@@ -105,7 +105,9 @@ pub fn press_path(d: f64, x: f64, y: f64, z_contact: f64, depth: f64) -> Vec<[f6
 #[cfg(feature = "viewer")]
 fn open_viewer(args: &DemoArgs) -> Result<Option<String>> {
     if !hapticell_viewer::has_display() {
-        return Ok(Some("no display: DISPLAY and WAYLAND_DISPLAY are unset".into()));
+        return Ok(Some(
+            "no display: DISPLAY and WAYLAND_DISPLAY are unset".into(),
+        ));
     }
     let opts = hapticell_viewer::ViewerOptions {
         rate_hz: args.rate,
@@ -121,7 +123,9 @@ fn open_viewer(args: &DemoArgs) -> Result<Option<String>> {
 /// This build has no viewer.
 #[cfg(not(feature = "viewer"))]
 fn open_viewer(_args: &DemoArgs) -> Result<Option<String>> {
-    Ok(Some("this build has no viewer: cargo feature `viewer` off".into()))
+    Ok(Some(
+        "this build has no viewer: cargo feature `viewer` off".into(),
+    ))
 }
 
 /// Runs `hapticell demo`.
