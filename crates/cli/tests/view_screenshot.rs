@@ -226,3 +226,98 @@ fn demo_is_drawn_and_the_press_shows_where_the_tool_is() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The fraction of the middle half of the 3D view that is not background.
+fn middle_drawn(s: &Shot) -> f64 {
+    let [x0, y0, x1, y1] = s.view;
+    let (cx, cy) = ((x0 + x1) / 2, (y0 + y1) / 2);
+    let (hw, hh) = ((x1 - x0) / 4, (y1 - y0) / 4);
+    let (mut drawn, mut total) = (0usize, 0usize);
+    for y in cy - hh..cy + hh {
+        for x in cx - hw..cx + hw {
+            total += 1;
+            drawn += differs(s.rgb[y * s.w + x], BACKGROUND, 6) as usize;
+        }
+    }
+    drawn as f64 / total.max(1) as f64
+}
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[test]
+fn a_scenario_file_is_opened_and_drawn() {
+    let Some((display, _xvfb)) = display() else {
+        println!("note: no DISPLAY and no Xvfb: the scenario viewer test is skipped");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("hapticell-view-sc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = repo_root().join("scenarios/example.toml");
+    let sc = scenario.to_str().unwrap();
+    let rest = shoot(&display, &dir.join("rest.png"), &[sc]);
+    println!("example.toml: {}", rest.report);
+    // At rest the tool is clear of the cube: no contact, no force.
+    assert!(
+        rest.report.contains("\"contact\":false"),
+        "the tool starts in contact: {}",
+        rest.report
+    );
+    let frac = middle_drawn(&rest);
+    println!(
+        "the cube covers {:.0}% of the middle of the view",
+        frac * 100.0
+    );
+    assert!(
+        frac > 0.4,
+        "only {:.1}% of the middle is drawn",
+        frac * 100.0
+    );
+    let [x0, y0, ..] = rest.view;
+    let corner = rest.rgb[(y0 + 3) * rest.w + x0 + 3];
+    assert!(
+        !differs(corner, BACKGROUND, 6),
+        "corner {corner:?} is not background"
+    );
+    // The scripted press reaches the cube of the scenario.
+    let pressed = shoot(&display, &dir.join("pressed.png"), &[sc, "--press"]);
+    println!("example.toml pressed: {}", pressed.report);
+    assert!(
+        pressed.report.contains("\"contact\":true"),
+        "the scripted tool never touched the scenario's cube: {}",
+        pressed.report
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_bad_scenario_is_a_one_line_error_before_any_window() {
+    let dir = std::env::temp_dir().join(format!("hapticell-view-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[material]\nlambda = \"soft\"\nmu = 620.0\n").unwrap();
+    let missing = dir.join("missing.toml");
+    for (file, needle) in [(&bad, "material.lambda"), (&missing, "cannot read")] {
+        // No display at all: the error must come from the scenario, before
+        // any window is tried.
+        let o = Command::new(env!("CARGO_BIN_EXE_hapticell"))
+            .arg("view")
+            .arg(file)
+            .args(["--screenshot"])
+            .arg(dir.join("never.png"))
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .expect("run hapticell");
+        let err = String::from_utf8_lossy(&o.stderr);
+        println!("{}: {err}", file.display());
+        assert!(!o.status.success(), "a bad scenario exited 0");
+        assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
+        assert!(err.starts_with("error: "), "{err}");
+        assert!(err.contains(needle), "{err:?} does not name {needle}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!dir.join("never.png").exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

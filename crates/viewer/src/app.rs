@@ -98,11 +98,10 @@ impl ViewerApp {
     ) -> Result<Self, String> {
         let (visual, session, material) = open(&setup, opts.rate_hz)?;
         let (lo, hi) = visual.bounds_m;
-        let margin = Vec3::splat(0.05);
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
         Ok(Self {
             camera: OrbitCamera::framing(lo, hi),
-            workspace: (Vec3::from(lo) - margin, Vec3::from(hi) + margin),
+            workspace: workspace(lo, hi, &setup),
             tool_target: start,
             tool_home: start,
             press: (start, Vec3::from(setup.press_to_m.map(|x| x as f32))),
@@ -153,8 +152,7 @@ impl ViewerApp {
         let (visual, session, material) = open(&setup, self.opts.rate_hz)?;
         let (lo, hi) = visual.bounds_m;
         self.camera = OrbitCamera::framing(lo, hi);
-        let margin = Vec3::splat(0.05);
-        self.workspace = (Vec3::from(lo) - margin, Vec3::from(hi) + margin);
+        self.workspace = workspace(lo, hi, &setup);
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
         self.tool_target = start;
         self.tool_home = start;
@@ -283,6 +281,19 @@ impl ViewerApp {
     }
 }
 
+/// Where the mouse may take the tool: the model's bounds `lo`..`hi` (m)
+/// grown by 5 cm or four tool radii, whichever is more, and always holding
+/// the tool's start and scripted press point.
+fn workspace(lo: [f32; 3], hi: [f32; 3], setup: &Setup) -> (Vec3, Vec3) {
+    let margin = Vec3::splat(0.05f32.max(4.0 * setup.tool_radius_m as f32));
+    let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
+    let press = Vec3::from(setup.press_to_m.map(|x| x as f32));
+    (
+        (Vec3::from(lo) - margin).min(start).min(press),
+        (Vec3::from(hi) + margin).max(start).max(press),
+    )
+}
+
 /// Builds the graphical model and starts the haptic loop for `setup`.
 fn open(setup: &Setup, rate_hz: f64) -> Result<(VisualModel, HapticSession, Material), String> {
     let visual = setup.visual().map_err(|e| e.to_string())?;
@@ -294,6 +305,7 @@ fn open(setup: &Setup, rate_hz: f64) -> Result<(VisualModel, HapticSession, Mate
         .copied()
         .unwrap_or_else(Material::liver);
     let mut config = hapticell_core::haptics::SceneConfig::new(setup.tool_radius_m);
+    config.device = setup.device;
     config.solve.max_iterations = crate::SOLVE_ITERATIONS;
     let scene = hapticell_core::haptics::HapticScene::new(setup.cnn.clone(), config)
         .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;

@@ -24,6 +24,9 @@ pub struct Setup {
     pub embedding: Option<hapticell_mesh::SurfaceEmbedding>,
     /// Tool sphere radius (m).
     pub tool_radius_m: f64,
+    /// The haptic device the force pipeline is limited to (its force and
+    /// stiffness caps).
+    pub device: hapticell_core::haptics::DeviceSpec,
     /// Where the tool starts, clear of the tissue (m).
     pub tool_start_m: [f64; 3],
     /// Where a scripted press (`--press`) takes the tool (m).
@@ -112,6 +115,7 @@ impl Setup {
             surface: None,
             embedding: model.embedding,
             tool_radius_m: r,
+            device: hapticell_core::haptics::SceneConfig::new(r).device,
             tool_start_m: [cx, cy, z_contact + 0.01],
             press_to_m: [cx, cy, z_contact - 0.012],
             probe,

@@ -56,12 +56,12 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
     if ![1, 2, 4].contains(&args.msaa) {
         anyhow::bail!("--msaa {}: use 1, 2 or 4", args.msaa);
     }
-    if let Some(s) = &args.scenario {
-        anyhow::bail!(
-            "opening {} in the viewer needs the scenario loader, which is not wired yet; run `hapticell view` for the built-in demo",
-            s.display()
-        );
-    }
+    // A scenario is loaded and checked before any window opens, so a bad
+    // file is a one-line error and a non-zero exit.
+    let setup = match &args.scenario {
+        Some(path) => Some(scenario_setup(path).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
     let opts = hapticell_viewer::ViewerOptions {
         scenario: args.scenario,
         screenshot: args.screenshot,
@@ -74,8 +74,102 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         msaa_samples: args.msaa,
         ..Default::default()
     };
-    hapticell_viewer::run(opts)?;
+    let loader: hapticell_viewer::Loader = std::sync::Arc::new(scenario_setup);
+    match setup {
+        Some(setup) => hapticell_viewer::run_with(opts, setup, Some(loader))?,
+        None => hapticell_viewer::run_with(opts, hapticell_viewer::Setup::demo()?, Some(loader))?,
+    }
     Ok(())
+}
+
+/// Loads the scenario at `path` (the format of `simulate`) and builds what
+/// the viewer opens: the scenario's network with its grid, material,
+/// templates and supports, drawn as the boundary faces of its active cubes.
+/// The tool is the scenario's `[tool]` (radius, device preset, starting at
+/// its first keyframe, a scripted press going to the keyframe nearest the
+/// model's centre); without one, a sphere of half a cube edge above the top
+/// centre, pressing 0.6 cube edges past first contact. The probe plot
+/// follows the first `[[probe]]`, else the top centre node. Loads and
+/// prescribed displacements of the scenario are not applied in the viewer
+/// (the mouse is the load). Errors are one line.
+#[cfg(feature = "viewer")]
+pub fn scenario_setup(path: &std::path::Path) -> Result<hapticell_viewer::Setup, String> {
+    use crate::scenario::Scenario;
+    use crate::scenario::build::Model;
+    use hapticell_core::NodeId;
+    use hapticell_core::haptics::{DeviceSpec, SceneConfig};
+
+    let one_line = |e: &dyn std::fmt::Display| e.to_string().replace('\n', " ");
+    let sc = Scenario::load(path).map_err(|e| one_line(&e))?;
+    let model = Model::build(&sc).map_err(|e| one_line(&e))?;
+    let h = sc.spacing_m;
+    let cnn = model.cnn;
+    let cells: Vec<NodeId> = cnn.cells().collect();
+    if cells.is_empty() {
+        return Err(format!("{}: the model has no cell to draw", path.display()));
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for &n in &cells {
+        let p = cnn.position(n);
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let centre: [f64; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+    // The highest node near the vertical line through the centre.
+    let top = cells
+        .iter()
+        .map(|&n| (n, cnn.position(n)))
+        .min_by(|a, b| {
+            let d = |p: [f64; 3]| (p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2);
+            d(a.1).total_cmp(&d(b.1)).then(b.1[2].total_cmp(&a.1[2]))
+        })
+        .map(|(n, _)| n)
+        .ok_or_else(|| format!("{}: the model has no cell to draw", path.display()))?;
+    let top_p = cnn.position(top);
+    let (radius_m, device, start_m, press_m) = match &sc.tool {
+        Some(t) => {
+            let tool = &t.item;
+            let device = DeviceSpec::preset(&tool.device)
+                .ok_or_else(|| format!("{}: unknown device {:?}", path.display(), tool.device))?;
+            let start = tool.position_at(tool.path[0][0]);
+            let dist = |k: &[f64; 4]| (0..3).map(|a| (k[a + 1] - centre[a]).powi(2)).sum::<f64>();
+            let deepest = tool
+                .path
+                .iter()
+                .min_by(|a, b| dist(a).total_cmp(&dist(b)))
+                .map(|k| [k[1], k[2], k[3]])
+                .unwrap_or(start);
+            (tool.radius_m, device, start, deepest)
+        }
+        None => {
+            let r = 0.5 * h;
+            let z_contact = top_p[2] + r + 0.5 * h;
+            (
+                r,
+                SceneConfig::new(r).device,
+                [top_p[0], top_p[1], z_contact + r],
+                [top_p[0], top_p[1], z_contact - 0.6 * h],
+            )
+        }
+    };
+    let probe = model.probes.first().map(|p| p.node).unwrap_or(top);
+    let name = path
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string());
+    Ok(hapticell_viewer::Setup {
+        label: format!("{name}, h = {} cm, {} nodes", h * 100.0, cells.len()),
+        cnn,
+        surface: None,
+        embedding: None,
+        tool_radius_m: radius_m,
+        device,
+        tool_start_m: start_m,
+        press_to_m: press_m,
+        probe,
+    })
 }
 
 /// Runs `hapticell view` (this build has no viewer).
