@@ -88,10 +88,10 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
 /// The tool is the scenario's `[tool]` (radius, device preset, starting at
 /// its first keyframe, a scripted press going to the keyframe nearest the
 /// model's centre); without one, a sphere of half a cube edge above the top
-/// centre, pressing 0.6 cube edges past first contact. The probe plot
-/// follows the first `[[probe]]`, else the top centre node. Loads and
-/// prescribed displacements of the scenario are not applied in the viewer
-/// (the mouse is the load). Errors are one line.
+/// centre (clear of the whole model), pressing 0.6 cube edges past first
+/// contact. The probe plot follows the first `[[probe]]`, else the top
+/// centre node. Loads and prescribed displacements of the scenario are not
+/// applied in the viewer (the mouse is the load). Errors are one line.
 #[cfg(feature = "viewer")]
 pub fn scenario_setup(path: &std::path::Path) -> Result<hapticell_viewer::Setup, String> {
     use crate::scenario::Scenario;
@@ -146,10 +146,12 @@ pub fn scenario_setup(path: &std::path::Path) -> Result<hapticell_viewer::Setup,
         None => {
             let r = 0.5 * h;
             let z_contact = top_p[2] + r + 0.5 * h;
+            // Start clear of the whole model, not only of the node below.
+            let z_start = (z_contact + r).max(hi[2] + 2.0 * r + 0.5 * h);
             (
                 r,
                 SceneConfig::new(r).device,
-                [top_p[0], top_p[1], z_contact + r],
+                [top_p[0], top_p[1], z_start],
                 [top_p[0], top_p[1], z_contact - 0.6 * h],
             )
         }
