@@ -42,7 +42,7 @@ pub struct RunArgs {
     /// The scenario file (TOML, SI units).
     pub scenario: PathBuf,
 
-    /// The device: `scripted:FILE` or `udp:ADDR` (default: the scenario's [tool] path).
+    /// The device: `scripted:FILE` or `udp:ADDR` (default: the scenario's `[tool]` path).
     #[arg(long, value_name = "SPEC")]
     pub device: Option<String>,
 
