@@ -26,6 +26,17 @@ fn which(name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// Serialises the tests that draw: each may start its own Xvfb, and two
+/// started at once in this process would pick the same display number, so
+/// that one test's Xvfb dies under the other's window when it finishes.
+static DRAWING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds [`DRAWING`] for the rest of a test (a panic in another test does
+/// not poison it for the next).
+fn drawing() -> std::sync::MutexGuard<'static, ()> {
+    DRAWING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A display to draw on: the caller's, or a fresh Xvfb.
 fn display() -> Option<(String, Option<Xvfb>)> {
     if let Ok(d) = std::env::var("DISPLAY")
@@ -131,6 +142,7 @@ fn differs(a: [u8; 3], b: [u8; 3], tol: i32) -> bool {
 
 #[test]
 fn demo_is_drawn_and_the_press_shows_where_the_tool_is() {
+    let _drawing = drawing();
     let Some((display, _xvfb)) = display() else {
         println!("note: no DISPLAY and no Xvfb: the viewer screenshot test is skipped");
         return;
@@ -248,6 +260,7 @@ fn repo_root() -> PathBuf {
 
 #[test]
 fn a_scenario_file_is_opened_and_drawn() {
+    let _drawing = drawing();
     let Some((display, _xvfb)) = display() else {
         println!("note: no DISPLAY and no Xvfb: the scenario viewer test is skipped");
         return;
