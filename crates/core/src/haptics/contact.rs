@@ -35,6 +35,32 @@
 //! force on the tool always has a non-negative component along each held
 //! cell's normal.
 //!
+//! # Minimum hold (no chatter)
+//!
+//! Engaging a cell moves it onto the tool within one tick, and when the tool
+//! stops, a held cell is stopped within one tick too. After a dynamic step
+//! the reaction of such a cell is dominated by its inertia (`M a`, with `a`
+//! of the order of the jump over `dt^2`), not by the tissue: on a coarse
+//! grid (a 2 cm cell of liver weighs 8 g) a 1 cm tool stopping from 5 cm/s
+//! sees `M a = 0.4 N` pulling at a cell the tissue pushes with less. The
+//! plain rule then releases the cell, the tissue pushes it back into the
+//! tool on the next tick, it is engaged with a new kick, released again:
+//! a limit cycle of engage / release every few ticks for as long as the
+//! tool holds still, the rendered force switching between 0 and the rate
+//! limit each time (seen: 2 cm liver, 5 cm/s press, a 3-tick cycle through
+//! the whole hold).
+//!
+//! So a newly engaged cell is held for at least
+//! [`ContactSet::min_hold_ticks`] ticks (default 3: the dynamic step's
+//! BDF2 velocity and acceleration use the last three displacements, so
+//! after three ticks on the tool the cell's velocity is the tool's and the
+//! kick has left its reaction). During those ticks a reaction that is not
+//! compressive does **not** release the cell but is **left out of the
+//! force**: the tool still never pulls, and the tissue is held at most
+//! `min_hold_ticks` ticks longer than the plain rule would (3 ms at 1 kHz).
+//! After them the plain rule applies. The scene sets the hold to 0 in
+//! quasi-static mode, where there is no inertia and no kick.
+//!
 //! # The force
 //!
 //! The tissue's force on the tool is minus the sum of the reactions of the
@@ -58,6 +84,8 @@ pub struct Held {
     pub comps: Components,
     /// The displacement the contact prescribes for them (m).
     pub target_m: [f64; 3],
+    /// Ticks resolved since the cell was engaged (saturating).
+    pub age_ticks: u32,
 }
 
 /// What resolving the contacts after a step gave.
@@ -70,6 +98,9 @@ pub struct Resolution {
     pub held: usize,
     /// Cells released by the no-sticking rule on this tick.
     pub released: usize,
+    /// Cells whose reaction pulled but which were kept by the minimum hold
+    /// (and left out of the force) on this tick.
+    pub kept: usize,
     /// Largest displacement magnitude of a held cell (m): the indentation.
     pub indentation_m: f64,
 }
@@ -126,6 +157,10 @@ fn hold_target(
     }
 }
 
+/// Default of [`ContactSet::min_hold_ticks`]: BDF2's history of three
+/// displacements.
+pub const DEFAULT_MIN_HOLD_TICKS: u32 = 3;
+
 /// The set of held cells, preallocated.
 #[derive(Debug, Clone)]
 pub struct ContactSet {
@@ -139,6 +174,9 @@ pub struct ContactSet {
     pub release_threshold_n: f64,
     /// Which components a touched cell is held in.
     pub hold: HoldMode,
+    /// Ticks a newly engaged cell is held whatever its reaction (see the
+    /// module docs, "Minimum hold"); 0 turns the minimum hold off.
+    pub min_hold_ticks: u32,
 }
 
 /// The point of the sphere `(c, r)` nearest `q`, radially; `fallback` (a
@@ -166,6 +204,7 @@ impl ContactSet {
             overflow: 0,
             release_threshold_n: 0.0,
             hold: HoldMode::NoSlip,
+            min_hold_ticks: DEFAULT_MIN_HOLD_TICKS,
         }
     }
 
@@ -247,6 +286,7 @@ impl ContactSet {
             rest_m,
             comps,
             target_m,
+            age_ticks: 0,
         });
         true
     }
@@ -270,9 +310,17 @@ impl ContactSet {
                 outward(h.rest_m, c)
             };
             let normal = r[0] * n[0] + r[1] * n[1] + r[2] * n[2];
+            let age = h.age_ticks;
+            self.held[i].age_ticks = age.saturating_add(1);
             // NaN reactions are kept (not released) so that the fault shows
             // in the force and the scene zeroes it.
             if normal <= self.release_threshold_n {
+                if age + 1 < self.min_hold_ticks {
+                    // Minimum hold: kept, and left out of the force.
+                    out.kept += 1;
+                    i += 1;
+                    continue;
+                }
                 cnn.release_components(h.node, h.comps);
                 self.is_held[h.node.index()] = false;
                 self.held.swap_remove(i);

@@ -20,7 +20,7 @@ pub mod metrics;
 pub mod scene;
 
 pub use collision::{SurfaceIndex, spheres_touch};
-pub use contact::{ContactSet, Held, HoldMode, Resolution};
+pub use contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, Held, HoldMode, Resolution};
 pub use device::{DeviceError, DeviceSpec};
 pub use force::{CouplingConfig, ForcePipeline, PipelineConfig, Stages, clamp_len};
 pub use metrics::SessionMetrics;

@@ -68,7 +68,7 @@ use crate::real::Real;
 use crate::solver::{Method, SolveOptions, SolveReport};
 
 use super::collision::{DEFAULT_BUCKET_NODES, SurfaceIndex, dist2};
-use super::contact::{ContactSet, HoldMode};
+use super::contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, HoldMode};
 use super::device::{DeviceError, DeviceSpec};
 use super::force::{ForcePipeline, PipelineConfig, Stages};
 use super::metrics::SessionMetrics;
@@ -106,6 +106,12 @@ pub struct SceneConfig {
     pub release_threshold_n: f64,
     /// Which components of a touched cell the contact holds.
     pub hold: HoldMode,
+    /// Ticks a newly engaged cell is held whatever its reaction, its
+    /// pulling reaction left out of the force (default
+    /// [`DEFAULT_MIN_HOLD_TICKS`], 3; 0 = off): the cure for contact
+    /// chatter on coarse grids, see [`crate::haptics::contact`]. Not applied
+    /// in [`StepMode::QuasiStatic`] (no inertia, no chatter).
+    pub min_hold_ticks: u32,
     /// Largest number of held cells; `None` takes
     /// `8 pi (r_c / h + 1)^2 + 64` (a sphere's surface in cells, four times
     /// over), at most the number of surface cells.
@@ -136,6 +142,7 @@ impl SceneConfig {
             safe_force_n: 4.0,
             release_threshold_n: 0.0,
             hold: HoldMode::NoSlip,
+            min_hold_ticks: DEFAULT_MIN_HOLD_TICKS,
             max_contacts: None,
             max_tracked_displacement_m: None,
             reset_on_fault: false,
@@ -224,6 +231,9 @@ pub struct TickOutput {
     pub engaged: usize,
     /// Cells released by the no-sticking rule on this tick.
     pub released: usize,
+    /// Held cells whose reaction pulled on this tick but which the minimum
+    /// hold kept (their reaction left out of the force).
+    pub kept: usize,
     /// The tool centre in the scene (m): the proxy when coupled.
     pub tool_center_m: [f64; 3],
     /// The indentation: largest displacement of a held cell (m).
@@ -320,6 +330,10 @@ impl<T: Real> HapticScene<T> {
         let mut contacts = ContactSet::new(capacity, cnn.lattice().len());
         contacts.release_threshold_n = config.release_threshold_n;
         contacts.hold = config.hold;
+        contacts.min_hold_ticks = match config.mode {
+            StepMode::Dynamic => config.min_hold_ticks,
+            StepMode::QuasiStatic => 0,
+        };
         Ok(Self {
             pipeline: ForcePipeline::new(config.pipeline, config.device),
             metrics: SessionMetrics::new(config.safe_force_n),
@@ -495,6 +509,7 @@ impl<T: Real> HapticScene<T> {
         out.contacts = res.held;
         out.contact = res.held > 0;
         out.released = res.released;
+        out.kept = res.kept;
         out.indentation_m = res.indentation_m;
         if !(raw.iter().all(|x| x.is_finite()) && res.indentation_m.is_finite()) {
             return self.faulted(out, Fault::NonFiniteForce, dt_s);
