@@ -18,10 +18,7 @@ fn main() {
             std::process::exit(1);
         }
     };
-    let mut config = hapticell_core::haptics::SceneConfig::new(setup.tool_radius_m);
-    config.solve.max_iterations = hapticell_viewer::SOLVE_ITERATIONS;
-    let scene =
-        hapticell_core::haptics::HapticScene::new(setup.cnn.clone(), config).expect("scene");
+    let scene = setup.haptic_scene().expect("scene");
     let mut s =
         HapticSession::start(scene, 1000.0, setup.tool_start_m, setup.probe).expect("start");
     let t0 = Instant::now();

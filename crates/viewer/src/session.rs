@@ -93,14 +93,174 @@ pub struct Extras {
     pub tick_us: [f32; TICK_RING],
 }
 
+/// Fastest the tool follows the device in the viewer (m/s): a hand moves
+/// a haptic stylus at up to about this speed.
+pub const TOOL_MAX_SPEED_M_S: f64 = 0.3;
+
+/// Largest acceleration of the tool following the device (m/s^2).
+pub const TOOL_MAX_ACCEL_M_S2: f64 = 6.0;
+
+/// The tool's motion on the haptic thread: it follows the device position
+/// at a bounded speed and acceleration, stopping on the device position
+/// without overshoot.
+///
+/// The mouse (or a replay, or a scripted press) sets the virtual device
+/// once per drawn frame, so at a few frames per second the device position
+/// jumps by centimetres from one haptic tick to the next. A held cell is
+/// carried with the tool within one tick, and the dynamic step gives it the
+/// whole jump as one tick's velocity (metres per second on a coarse model's
+/// kilogram nodes); when the jump stops, its inertia pulls away from the
+/// tool, the no-sticking rule releases it, and the tool loses contact even
+/// though it is pressed in. `simulate` moves the tool along its path at the
+/// path's speed every tick and never sees this. The limiter gives the
+/// haptic scene the same kind of motion, whatever the frame rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ToolLimiter {
+    /// Speed limit (m/s).
+    pub max_speed_m_s: f64,
+    /// Acceleration limit (m/s^2).
+    pub max_accel_m_s2: f64,
+    position_m: [f64; 3],
+    velocity_m_s: [f64; 3],
+}
+
+impl ToolLimiter {
+    /// A limiter at rest at `position_m` with the default limits
+    /// ([`TOOL_MAX_SPEED_M_S`], [`TOOL_MAX_ACCEL_M_S2`]).
+    pub fn new(position_m: [f64; 3]) -> Self {
+        Self::with_limits(position_m, TOOL_MAX_SPEED_M_S, TOOL_MAX_ACCEL_M_S2)
+    }
+
+    /// A limiter at rest at `position_m` with the given limits (m/s, m/s^2;
+    /// non-positive or non-finite limits disable the limiter: the tool is
+    /// the device).
+    pub fn with_limits(position_m: [f64; 3], max_speed_m_s: f64, max_accel_m_s2: f64) -> Self {
+        Self {
+            max_speed_m_s,
+            max_accel_m_s2,
+            position_m,
+            velocity_m_s: [0.0; 3],
+        }
+    }
+
+    /// The tool position (m).
+    pub fn position_m(&self) -> [f64; 3] {
+        self.position_m
+    }
+
+    /// The tool velocity (m/s).
+    pub fn velocity_m_s(&self) -> [f64; 3] {
+        self.velocity_m_s
+    }
+
+    /// Moves `dt_s` towards `target_m` and returns the new position (m). A
+    /// non-finite target or time step is passed through unchanged (the
+    /// scene turns it into a fault and zero force) and leaves the state.
+    pub fn step(&mut self, target_m: [f64; 3], dt_s: f64) -> [f64; 3] {
+        let (vmax, amax) = (self.max_speed_m_s, self.max_accel_m_s2);
+        if !(target_m.iter().all(|x| x.is_finite()) && dt_s.is_finite() && dt_s > 0.0) {
+            return target_m;
+        }
+        if !(vmax.is_finite() && vmax > 0.0 && amax.is_finite() && amax > 0.0) {
+            self.position_m = target_m;
+            self.velocity_m_s = [0.0; 3];
+            return target_m;
+        }
+        let d: [f64; 3] = std::array::from_fn(|a| target_m[a] - self.position_m[a]);
+        let dist = norm(d);
+        let speed = norm(self.velocity_m_s);
+        if dist <= amax * dt_s * dt_s && speed <= amax * dt_s {
+            // Within one tick's reach of stopping on the target.
+            self.position_m = target_m;
+            self.velocity_m_s = [0.0; 3];
+            return target_m;
+        }
+        // The speed to have towards the target: the limit, the speed from
+        // which the tool can still stop on it (v^2 = 2 a s, less half a
+        // tick of braking for the discrete steps), and no more than reaches
+        // it within this tick.
+        let brake = ((2.0 * amax * dist).sqrt() - 0.5 * amax * dt_s).max(0.0);
+        let want = vmax.min(brake).min(dist / dt_s);
+        let v_des: [f64; 3] = std::array::from_fn(|a| d[a] / dist.max(f64::MIN_POSITIVE) * want);
+        let dv: [f64; 3] = std::array::from_fn(|a| v_des[a] - self.velocity_m_s[a]);
+        let dv_len = norm(dv);
+        let k = if dv_len > amax * dt_s {
+            amax * dt_s / dv_len
+        } else {
+            1.0
+        };
+        for ((v, p), dv) in self
+            .velocity_m_s
+            .iter_mut()
+            .zip(self.position_m.iter_mut())
+            .zip(dv)
+        {
+            *v += dv * k;
+            *p += *v * dt_s;
+        }
+        self.position_m
+    }
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
 /// The simulation the runtime steps for the viewer.
 pub struct ViewerSim {
     scene: HapticScene<f64>,
     probe: NodeId,
     commands: Receiver<Command>,
     extras: Writer<Extras>,
+    limiter: ToolLimiter,
     ring: [f32; TICK_RING],
     ticks: u64,
+}
+
+impl ViewerSim {
+    /// The sim for `scene` with the tool starting at `tool_start_m`
+    /// (following the device through `limiter`), recording `probe`; with
+    /// the sender of its commands and the reader of its extras.
+    pub fn new(
+        scene: HapticScene<f64>,
+        probe: NodeId,
+        limiter: ToolLimiter,
+    ) -> (Self, Sender<Command>, Reader<Extras>) {
+        let (tx, rx) = channel();
+        let init = Extras {
+            probe_u_m: [0.0; 3],
+            contacts: 0,
+            indentation_m: 0.0,
+            metrics: *scene.metrics(),
+            fault: None,
+            ticks: 0,
+            tick_us: [0.0; TICK_RING],
+        };
+        let (extras_w, extras_r) = triple_buffer(init);
+        (
+            Self {
+                scene,
+                probe,
+                commands: rx,
+                extras: extras_w,
+                limiter,
+                ring: [0.0; TICK_RING],
+                ticks: 0,
+            },
+            tx,
+            extras_r,
+        )
+    }
+
+    /// The haptic scene.
+    pub fn scene(&self) -> &HapticScene<f64> {
+        &self.scene
+    }
+
+    /// The tool's motion limiter.
+    pub fn limiter(&self) -> &ToolLimiter {
+        &self.limiter
+    }
 }
 
 impl Simulation for ViewerSim {
@@ -117,7 +277,8 @@ impl Simulation for ViewerSim {
                 }
             }
         }
-        let out = self.scene.tick(input.position_m, dt_s);
+        let tool_m = self.limiter.step(input.position_m, dt_s);
+        let out = self.scene.tick(tool_m, dt_s);
         self.ring[(self.ticks % TICK_RING as u64) as usize] = t0.elapsed().as_secs_f32() * 1e6;
         self.ticks += 1;
         let e = self.extras.write();
@@ -188,25 +349,7 @@ impl HapticSession {
         probe: NodeId,
     ) -> Result<Self, hapticell_rt::RtError> {
         let lattice_len = scene.cnn().lattice().len();
-        let (tx, rx) = channel();
-        let init = Extras {
-            probe_u_m: [0.0; 3],
-            contacts: 0,
-            indentation_m: 0.0,
-            metrics: *scene.metrics(),
-            fault: None,
-            ticks: 0,
-            tick_us: [0.0; TICK_RING],
-        };
-        let (extras_w, extras_r) = triple_buffer(init);
-        let sim = ViewerSim {
-            scene,
-            probe,
-            commands: rx,
-            extras: extras_w,
-            ring: [0.0; TICK_RING],
-            ticks: 0,
-        };
+        let (sim, tx, extras_r) = ViewerSim::new(scene, probe, ToolLimiter::new(tool_start_m));
         let (device, handle) = VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
         let cfg = RunConfig {
             rate_hz,
@@ -305,5 +448,125 @@ impl Drop for HapticSession {
             r.control().stop();
             let _ = r.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hapticell_core::haptics::{DeviceSpec as CoreDevice, SceneConfig};
+    use hapticell_core::{Cnn, CnnParams, Components, Grid};
+
+    #[test]
+    fn limiter_reaches_the_target_within_its_limits_without_overshoot() {
+        let dt = 1e-3;
+        let mut l = ToolLimiter::new([0.0; 3]);
+        let target = [0.05, 0.0, -0.02];
+        let dist0 = norm(target);
+        let (mut v_prev, mut reached) = ([0.0; 3], None);
+        for tick in 0..2000 {
+            let p = l.step(target, dt);
+            let v = l.velocity_m_s();
+            assert!(norm(v) <= TOOL_MAX_SPEED_M_S * (1.0 + 1e-9));
+            let dv: [f64; 3] = std::array::from_fn(|a| v[a] - v_prev[a]);
+            // The last tick snaps onto the target from below a tick's reach.
+            if p != target {
+                assert!(norm(dv) <= TOOL_MAX_ACCEL_M_S2 * dt * (1.0 + 1e-9));
+            }
+            v_prev = v;
+            // Never past the target along the way to it.
+            let along: f64 = (0..3).map(|a| p[a] * target[a]).sum::<f64>() / dist0;
+            assert!(along <= dist0 + 1e-9, "overshoot at tick {tick}: {p:?}");
+            if p == target && reached.is_none() {
+                reached = Some(tick);
+            }
+        }
+        // 5.4 cm at 0.3 m/s and 6 m/s^2: 0.23 s, plus ramps.
+        let t = reached.expect("reached the target") as f64 * dt;
+        assert!((0.18..0.5).contains(&t), "reached after {t} s");
+        assert_eq!(l.velocity_m_s(), [0.0; 3]);
+        // A non-finite target is passed through and leaves the state.
+        let nan = [f64::NAN, 0.0, 0.0];
+        assert!(l.step(nan, dt)[0].is_nan());
+        assert_eq!(l.position_m(), target);
+        // Disabled limits: the tool is the device.
+        let mut off = ToolLimiter::with_limits([0.0; 3], 0.0, 0.0);
+        assert_eq!(off.step([1.0, 2.0, 3.0], dt), [1.0, 2.0, 3.0]);
+    }
+
+    /// The example scenario's cube (1 x 1 x 0.5 m at h = 10 cm, Table 1
+    /// Lame constants, bottom fixed) with a 3 cm Touch tool.
+    fn coarse_cube_sim(limiter: ToolLimiter) -> ViewerSim {
+        let m = Material::from_lame(5586.0, 620.0, 1000.0, 100.0).unwrap();
+        let grid = Grid::new_box([0.0; 3], 0.1, [10, 10, 5], m).unwrap();
+        let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+        let cells: Vec<_> = cnn.cells().collect();
+        for n in cells {
+            if cnn.position(n)[2] <= 1e-9 {
+                cnn.fix(n, Components::ALL, [0.0; 3]);
+            }
+        }
+        let mut cfg = SceneConfig::new(0.03);
+        cfg.device = CoreDevice::touch();
+        cfg.solve.max_iterations = crate::SOLVE_ITERATIONS;
+        let scene = HapticScene::new(cnn, cfg).unwrap();
+        let probe = scene.cnn().nearest_cell([0.5, 0.5, 0.5]).unwrap();
+        ViewerSim::new(scene, probe, limiter).0
+    }
+
+    /// A deep press driven as the viewer drives it at 2 fps: the device
+    /// target jumps 1.5 cm every 500 ticks. With the limiter the tool stays
+    /// in contact and renders the Touch's force cap, as `simulate` does on
+    /// the same press (without it, the held cell is flung off the tool and
+    /// the contact is lost: see `examples/coarse_press.rs`).
+    #[test]
+    fn a_deep_press_at_two_frames_per_second_keeps_contact() {
+        let start = [0.5, 0.5, 0.6];
+        let mut sim = coarse_cube_sim(ToolLimiter::new(start));
+        let (frames, press_frames, ticks_per_frame) = (16, 10, 500);
+        let mut last = None;
+        for frame in 0..frames {
+            let s = (frame as f64 / press_frames as f64).min(1.0);
+            let input = DeviceInput {
+                position_m: [start[0], start[1], start[2] - 0.15 * s],
+                ..DeviceInput::default()
+            };
+            for _ in 0..ticks_per_frame {
+                last = Some(sim.tick(&input, 1e-3));
+            }
+        }
+        let out = last.unwrap();
+        assert!(out.contact, "{out:?}");
+        assert!(!out.fault);
+        let f = norm(out.force_n);
+        assert!(f > 1.0, "force {f} N");
+        assert!(sim.scene().held().len() >= 1);
+        // The tool is where the device is once it has caught up.
+        assert!((sim.limiter().position_m()[2] - (start[2] - 0.15)).abs() < 1e-9);
+    }
+
+    /// The viewer's haptic thread on the demo with the tool at its start:
+    /// the published displacement field, the probe and the force stay
+    /// exactly zero.
+    #[test]
+    fn the_demo_stays_at_rest_on_the_haptic_thread() {
+        let setup = crate::Setup::demo().unwrap();
+        let scene = setup.haptic_scene().unwrap();
+        let mut s = HapticSession::start(scene, 1000.0, setup.tool_start_m, setup.probe).unwrap();
+        let t0 = Instant::now();
+        let mut frames = 0;
+        while t0.elapsed().as_secs_f64() < 0.4 {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            let f = s.latest();
+            assert!(f.u_m.iter().all(|u| *u == [0.0; 3]), "moved at rest");
+            assert_eq!(f.probe_u_m, [0.0; 3]);
+            assert_eq!(f.force_n, [0.0; 3]);
+            assert!(!f.contact);
+            frames += 1;
+        }
+        let ticks = s.latest().stats.ticks;
+        let report = s.stop().expect("report");
+        assert!(frames > 5 && ticks > 100, "{frames} frames, {ticks} ticks");
+        assert!(report.ticks >= ticks);
     }
 }

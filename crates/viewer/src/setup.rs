@@ -122,6 +122,20 @@ impl Setup {
         })
     }
 
+    /// The haptic scene the viewer's haptic thread runs for this setup: the
+    /// network as it is (its forces and constraints; a scenario's loads are
+    /// cleared by its loader), the tool radius and device, and the tick's
+    /// relaxation budget [`crate::SOLVE_ITERATIONS`].
+    pub fn haptic_scene(
+        &self,
+    ) -> Result<hapticell_core::haptics::HapticScene<f64>, hapticell_core::haptics::SceneError>
+    {
+        let mut config = hapticell_core::haptics::SceneConfig::new(self.tool_radius_m);
+        config.device = self.device;
+        config.solve.max_iterations = crate::SOLVE_ITERATIONS;
+        hapticell_core::haptics::HapticScene::new(self.cnn.clone(), config)
+    }
+
     /// The graphical model: the surface embedded in the cubes, or the
     /// boundary faces of the active cubes.
     pub fn visual(&self) -> Result<VisualModel, SetupError> {

@@ -90,8 +90,9 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
 /// model's centre); without one, a sphere of half a cube edge above the top
 /// centre (clear of the whole model), pressing 0.6 cube edges past first
 /// contact. The probe plot follows the first `[[probe]]`, else the top
-/// centre node. Loads and prescribed displacements of the scenario are not
-/// applied in the viewer (the mouse is the load). Errors are one line.
+/// centre node. Loads of the scenario are not applied in the viewer (the
+/// mouse is the load) and its driven nodes are held at rest, so the model
+/// starts and stays at rest until the tool touches it. Errors are one line.
 #[cfg(feature = "viewer")]
 pub fn scenario_setup(path: &std::path::Path) -> Result<hapticell_viewer::Setup, String> {
     use crate::scenario::Scenario;
@@ -103,7 +104,18 @@ pub fn scenario_setup(path: &std::path::Path) -> Result<hapticell_viewer::Setup,
     let sc = Scenario::load(path).map_err(|e| one_line(&e))?;
     let model = Model::build(&sc).map_err(|e| one_line(&e))?;
     let h = sc.spacing_m;
-    let cnn = model.cnn;
+    let mut cnn = model.cnn;
+    // `Model::build` applies the scenario's loads and prescribed
+    // displacements at t = 0, for `simulate`. The viewer's haptic thread
+    // would step the network under them (a `[[load]]` made the model creep
+    // away from rest with the tool nowhere near it): the mouse is the only
+    // load here, so the forces go and a driven node is held at rest.
+    cnn.clear_forces();
+    for d in &model.drives {
+        for &n in &d.nodes {
+            cnn.fix(n, d.disp.components, [0.0; 3]);
+        }
+    }
     let cells: Vec<NodeId> = cnn.cells().collect();
     if cells.is_empty() {
         return Err(format!("{}: the model has no cell to draw", path.display()));
@@ -180,4 +192,65 @@ pub fn run(_args: ViewArgs) -> anyhow::Result<()> {
     anyhow::bail!(
         "this hapticell was built without the viewer (cargo feature `viewer`); rebuild with default features"
     )
+}
+
+#[cfg(all(test, feature = "viewer"))]
+mod tests {
+    use super::scenario_setup;
+    use hapticell_rt::Simulation;
+    use hapticell_rt::device::DeviceInput;
+    use hapticell_viewer::session::{ToolLimiter, ViewerSim};
+    use std::path::PathBuf;
+
+    fn repo(rel: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(rel)
+    }
+
+    /// Every shipped scenario opened in the viewer starts and stays at rest
+    /// on the viewer's haptic scene with the tool at its start (the drift
+    /// of issue 7: the scenario's `[[load]]` was applied and stepped).
+    #[test]
+    fn scenarios_stay_at_rest_in_the_viewer() {
+        let have_data = repo("../shared/data/liver.msh").exists();
+        let mut checked = 0;
+        for rel in [
+            "scenarios/example.toml",
+            "scenarios/liver-tumour.toml",
+            "scenarios/paper/elastic-cube.toml",
+            "scenarios/paper/liver-press.toml",
+            "scenarios/paper/viscoelastic-rates.toml",
+        ] {
+            let path = repo(rel);
+            if !path.exists() || (rel.contains("liver-tumour") && !have_data) {
+                eprintln!("note: {rel} skipped (file or shared data absent)");
+                continue;
+            }
+            let setup = scenario_setup(&path).unwrap_or_else(|e| panic!("{rel}: {e}"));
+            for n in setup.cnn.cells() {
+                assert_eq!(setup.cnn.force(n), [0.0; 3], "{rel}: a load is left");
+            }
+            let scene = setup.haptic_scene().unwrap();
+            let (mut sim, _tx, _extras) =
+                ViewerSim::new(scene, setup.probe, ToolLimiter::new(setup.tool_start_m));
+            let input = DeviceInput {
+                position_m: setup.tool_start_m,
+                ..DeviceInput::default()
+            };
+            for tick in 0..100 {
+                let out = sim.tick(&input, 1e-3);
+                assert!(
+                    !out.contact,
+                    "{rel}: the tool starts touching (tick {tick})"
+                );
+                assert_eq!(out.force_n, [0.0; 3], "{rel}");
+            }
+            let cnn = sim.scene().cnn();
+            assert_eq!(cnn.max_displacement_m(), 0.0, "{rel}: moved at rest");
+            assert_eq!(cnn.displacement(setup.probe), [0.0; 3], "{rel}");
+            checked += 1;
+        }
+        assert!(checked >= 3, "only {checked} scenarios checked");
+    }
 }
