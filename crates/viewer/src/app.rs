@@ -15,6 +15,7 @@ use hapticell_core::Material;
 use crate::camera::OrbitCamera;
 use crate::geometry::{MeshData, Vertex, append_arrow, colormap, smooth_normals, unit_sphere};
 use crate::model::VisualModel;
+use crate::profile::{FrameProfile, FrameTimes};
 use crate::render::{SceneCallback, SceneFrame};
 use crate::session::{Command, Frame, HapticSession};
 use crate::setup::Setup;
@@ -87,6 +88,9 @@ pub(crate) struct ViewerApp {
     started: Instant,
     colormap_scale_m: f32,
     last_view: Option<(egui::Rect, glam::Mat4)>,
+    profile: FrameProfile,
+    last_ui: Option<Instant>,
+    mesh_ms: f64,
 }
 
 impl ViewerApp {
@@ -139,6 +143,9 @@ impl ViewerApp {
             started: Instant::now(),
             colormap_scale_m: 1e-3,
             last_view: None,
+            profile: FrameProfile::default(),
+            last_ui: None,
+            mesh_ms: 0.0,
             label: setup.label,
             visual,
             session,
@@ -304,10 +311,8 @@ fn open(setup: &Setup, rate_hz: f64) -> Result<(VisualModel, HapticSession, Mate
         .first()
         .copied()
         .unwrap_or_else(Material::liver);
-    let mut config = hapticell_core::haptics::SceneConfig::new(setup.tool_radius_m);
-    config.device = setup.device;
-    config.solve.max_iterations = crate::SOLVE_ITERATIONS;
-    let scene = hapticell_core::haptics::HapticScene::new(setup.cnn.clone(), config)
+    let scene = setup
+        .haptic_scene()
         .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
     let session = HapticSession::start(scene, rate_hz, setup.tool_start_m, setup.probe)
         .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
@@ -630,7 +635,9 @@ impl ViewerApp {
                 self.tool_target += self.camera.forward() * scroll * 2e-4;
             }
         }
+        let t_mesh = Instant::now();
         self.build_mesh();
+        self.mesh_ms = t_mesh.elapsed().as_secs_f64() * 1e3;
         let aspect = rect.width() / rect.height().max(1.0);
         let view_proj = self.camera.projection(aspect) * self.camera.view();
         let eye = self.camera.eye();
@@ -722,10 +729,12 @@ impl ViewerApp {
         let f = &self.frame;
         let fm = f.force_n.iter().map(|x| x * x).sum::<f64>().sqrt();
         format!(
-            "{{\"screenshot\":{:?},\"frames\":{},\"fps\":{:.2},\"haptic_hz\":{:.2},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{},\"adapter\":{:?}}}",
+            "{{\"screenshot\":{:?},\"frames\":{},\"fps\":{:.2},\"fps_mean\":{:.2},\"profile_ms\":{},\"haptic_hz\":{:.2},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{},\"adapter\":{:?}}}",
             path.display().to_string(),
             self.frames,
             self.fps(),
+            self.profile.mean_fps(),
+            self.profile.json(),
             f.stats.achieved_hz,
             f.stats.compute_p99_us,
             f.stats.ticks,
@@ -764,8 +773,12 @@ impl eframe::App for ViewerApp {
         }
     }
 
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         let now = Instant::now();
+        let interval_ms = self
+            .last_ui
+            .replace(now)
+            .map_or(0.0, |t| (now - t).as_secs_f64() * 1e3);
         self.frame_times.push_back(now);
         while self.frame_times.len() > 2
             && now
@@ -776,7 +789,9 @@ impl eframe::App for ViewerApp {
             self.frame_times.pop_front();
         }
         self.drive_device();
-        self.frame = self.session.latest().clone();
+        let t_latest = Instant::now();
+        self.frame.clone_from(self.session.latest());
+        let latest_ms = t_latest.elapsed().as_secs_f64() * 1e3;
         let f = &self.frame;
         if self.history.back().is_none_or(|s| f.t_s > s.t_s) {
             self.history.push_back(Sample {
@@ -793,6 +808,7 @@ impl eframe::App for ViewerApp {
             self.history.pop_front();
         }
 
+        let t_panels = Instant::now();
         egui::Panel::left("controls")
             .default_size(270.0)
             .show(ui, |ui| {
@@ -803,9 +819,18 @@ impl eframe::App for ViewerApp {
             .min_size(190.0)
             .default_size(230.0)
             .show(ui, |ui| self.plots(ui));
+        let panels_ms = t_panels.elapsed().as_secs_f64() * 1e3;
         egui::CentralPanel::default()
             .frame(egui::Frame::NONE.fill(BACKGROUND))
             .show(ui, |ui| self.view3d(ui));
+        self.profile.add(FrameTimes {
+            interval_ms,
+            ui_ms: now.elapsed().as_secs_f64() * 1e3,
+            latest_ms,
+            mesh_ms: self.mesh_ms,
+            panels_ms,
+            eframe_cpu_ms: frame.info().cpu_usage.map(|s| s as f64 * 1e3),
+        });
 
         self.frames += 1;
         if let Some(path) = self.opts.screenshot.clone() {

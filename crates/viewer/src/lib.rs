@@ -21,6 +21,7 @@ pub mod app;
 pub mod camera;
 pub mod geometry;
 pub mod model;
+pub mod profile;
 pub mod render;
 pub mod session;
 pub mod setup;
