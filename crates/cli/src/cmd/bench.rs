@@ -1,12 +1,1217 @@
-//! `hapticell bench`.
+//! `hapticell bench [--json] [--quick] [--only CASES] [--scenario FILE]
+//! [--plot FILE.png]`: the performance benchmarks of issue 8, measured in
+//! one run on this machine.
+//!
+//! * `sweep`: CNN sweep throughput (node-sweeps per second) on the
+//!   64 x 64 x 32-node box with hex templates in f32, for each kernel
+//!   (the straightforward reference kernel, and the fast kernel where this
+//!   build has one) on 1 and 2 threads; medians of repeated sweeps.
+//! * `liver`: the haptic tick on a >= 50,000-node liver (the scenario of
+//!   `hapticell run`, or the built-in phantom): tick compute percentiles
+//!   over the scenario's press, and `residual_ticks`, the ticks after a
+//!   step load until the static relative residual is below 1e-3 with the
+//!   tick's work budget.
+//! * `scaling`: one tick's physics (a dynamic step with the loop's
+//!   relaxation budget) on phantoms of 1e3 to 1e6 nodes; `--plot` draws it.
+//! * `memory`: peak resident memory (VmHWM) of building and stepping a
+//!   1,000,000-node phantom, measured in a child process (`hapticell bench
+//!   --memory-child`, hidden) so that no other case inflates it.
+//!
+//! Nothing here asserts a speed: the numbers are printed (a table, or one
+//! JSON object with `--json`) and judged in BENCHMARKS.md.
 
-use clap::Args;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use hapticell_core::haptics::{HapticScene, SceneConfig};
+use hapticell_core::kernel::{self, Sweep};
+use hapticell_core::{
+    Cnn, CnnParams, Components, Field3, Grid, Material, Method, NodeId, Real, Region, SolveOptions,
+};
+use hapticell_rt::device::Trajectory;
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use crate::scenario::Scenario;
+use crate::scenario::build::Model;
+
+/// The benchmark cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Case {
+    /// Sweep throughput of each kernel on the 64 x 64 x 32-node box.
+    Sweep,
+    /// The haptic tick on the >= 50,000-node liver, and its residual ticks.
+    Liver,
+    /// Tick cost against model size, 1e3 to 1e6 nodes.
+    Scaling,
+    /// Peak resident memory of a 1,000,000-node model (child process).
+    Memory,
+}
+
+/// The working precision of the liver and scaling cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// 32-bit floats.
+    F32,
+    /// 64-bit floats (what `hapticell run` builds from a scenario today).
+    F64,
+}
 
 /// Options of `hapticell bench`.
 #[derive(Debug, Args)]
-pub struct BenchArgs {}
+#[command(
+    long_about = "The performance benchmarks (issue 8), all measured in this run on this machine:
+
+  sweep    CNN sweep throughput (node-sweeps/s) on the 64 x 64 x 32-node box, hex templates,
+           f32: the reference kernel and the fast kernel, on 1 and 2 threads (median of
+           repeated sweeps).
+  liver    the haptic tick on the >= 50,000-node liver of --scenario (default
+           scenarios/bench/liver-smooth-1khz.toml, else the built-in phantom): tick compute
+           p50/p99/max over the scenario's press, timed tick by tick as `hapticell run`
+           steps it (not in real time), and residual_ticks: after a step load, the ticks
+           until the static relative residual is below 1e-3 with the tick's work budget.
+  scaling  one tick's physics (a dynamic step with the loop's relaxation budget) on phantom
+           livers of 1e3 to 1e6 nodes; --plot writes the curve as a PNG.
+  memory   peak resident memory (VmHWM) of building and stepping a 1,000,000-node phantom,
+           in a child process of its own.
+
+Prints a table, or with --json exactly one JSON object on standard output:
+{\"sweep\": [{\"kernel\", \"nodes\", \"threads\", \"node_sweeps_per_s\", ...}], \"liver\": {\"nodes\",
+\"residual_ticks\", \"compute_us\": {\"p50\", \"p99\", \"max\"}, ...}, \"scaling\": [...],
+\"memory\": {...}, \"peak_rss_mb\", \"machine\": {...}}. Progress goes to standard error.
+The full run takes a few minutes; --quick runs small versions of every case in seconds
+(for CI: the numbers mean nothing there).",
+    after_help = "Examples:
+  hapticell bench                                  all cases, a table
+  hapticell bench --json > bench.json              the same as one JSON object
+  hapticell bench --only sweep,memory              some cases
+  hapticell bench --only scaling --plot docs/img/scaling.png
+  hapticell bench --quick --json                   seconds; for CI
+
+Exit status: 0 on success; 1 with a one-line reason on bad input."
+)]
+pub struct BenchArgs {
+    /// Print one JSON object on standard output instead of the table.
+    #[arg(long)]
+    pub json: bool,
+
+    /// Small versions of every case (seconds, for CI; the numbers mean nothing).
+    #[arg(long)]
+    pub quick: bool,
+
+    /// Run only these cases (comma-separated; default all).
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "CASES")]
+    pub only: Vec<Case>,
+
+    /// Timed repetitions per sweep measurement (the median is reported;
+    /// default 15, 3 with --quick).
+    #[arg(long, value_name = "N")]
+    pub repeats: Option<usize>,
+
+    /// The liver case's scenario: its model, supports and tool path, as
+    /// `hapticell run` builds them (default
+    /// scenarios/bench/liver-smooth-1khz.toml when it exists, else the
+    /// built-in phantom at 3.1 mm, about 50,000 nodes).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+
+    /// Ticks timed in the liver case (default 1000, 20 with --quick); the
+    /// scenario's tool path is compressed into them. The case stops early
+    /// after 60 s of ticks.
+    #[arg(long, value_name = "N")]
+    pub ticks: Option<usize>,
+
+    /// Relaxation iterations per tick (the work budget; default: the
+    /// scenario's, capped at 25, as `hapticell run` does).
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+
+    /// Working precision of the liver and scaling cases (default f64, what
+    /// `hapticell run` uses).
+    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    pub precision: Precision,
+
+    /// Largest model of the scaling case, in nodes (default 1000000, 3000
+    /// with --quick).
+    #[arg(long, value_name = "NODES")]
+    pub scaling_max: Option<usize>,
+
+    /// Write the scaling curve to this PNG (e.g. docs/img/scaling.png).
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+
+    /// Nodes of the memory case's model (default 1000000, 10000 with --quick).
+    #[arg(long, value_name = "NODES")]
+    pub memory_nodes: Option<usize>,
+
+    /// Internal: build and step a model of --memory-nodes nodes and print its
+    /// peak memory as JSON (the memory case runs this in a child process).
+    #[arg(long, hide = true)]
+    pub memory_child: bool,
+}
 
 /// Runs `hapticell bench`.
-pub fn run(_args: BenchArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`hapticell bench` is not available in this build yet (issue 8)")
+pub fn run(args: BenchArgs) -> Result<()> {
+    if args.memory_child {
+        return memory_child(args.memory_nodes.unwrap_or(1_000_000));
+    }
+    let q = args.quick;
+    let repeats = args.repeats.unwrap_or(if q { 3 } else { 15 });
+    if !(1..=1000).contains(&repeats) {
+        bail!("--repeats {repeats}: use 1 to 1000");
+    }
+    let ticks = args.ticks.unwrap_or(if q { 20 } else { 1000 });
+    if !(1..=1_000_000).contains(&ticks) {
+        bail!("--ticks {ticks}: use 1 to 1000000");
+    }
+    if let Some(n) = args.iterations
+        && !(1..=100_000).contains(&n)
+    {
+        bail!("--iterations {n}: use 1 to 100000");
+    }
+    let scaling_max = args
+        .scaling_max
+        .unwrap_or(if q { 3_000 } else { 1_000_000 });
+    if !(1_000..=20_000_000).contains(&scaling_max) {
+        bail!("--scaling-max {scaling_max}: use 1000 to 20000000 nodes");
+    }
+    let memory_nodes = args
+        .memory_nodes
+        .unwrap_or(if q { 10_000 } else { 1_000_000 });
+    if !(1_000..=20_000_000).contains(&memory_nodes) {
+        bail!("--memory-nodes {memory_nodes}: use 1000 to 20000000");
+    }
+    if let Some(p) = &args.plot
+        && p.extension().and_then(|e| e.to_str()) != Some("png")
+    {
+        bail!("--plot {}: the file name must end in .png", p.display());
+    }
+    let scenario = match &args.scenario {
+        Some(p) => {
+            if !p.exists() {
+                bail!("--scenario {}: file not found", p.display());
+            }
+            Some(p.clone())
+        }
+        None if !q => {
+            let p = PathBuf::from(DEFAULT_SCENARIO);
+            p.exists().then_some(p)
+        }
+        None => None,
+    };
+    let cases: Vec<Case> = if args.only.is_empty() {
+        vec![Case::Sweep, Case::Liver, Case::Scaling, Case::Memory]
+    } else {
+        args.only.clone()
+    };
+    let has = |c: Case| cases.contains(&c);
+
+    let mut out = serde_json::Map::new();
+    out.insert("machine".into(), machine());
+    out.insert("quick".into(), json!(q));
+    if has(Case::Sweep) {
+        progress("sweep: the 64 x 64 x 32-node box");
+        let box_nodes = if q { [16, 16, 8] } else { [64, 64, 32] };
+        let rows = sweep_case(box_nodes, repeats)?;
+        out.insert("sweep".into(), serde_json::to_value(rows)?);
+    }
+    if has(Case::Liver) {
+        let l = LiverOptions {
+            scenario: scenario.clone(),
+            quick: q,
+            ticks,
+            iterations: args.iterations,
+        };
+        let v = match args.precision {
+            Precision::F32 => liver_case::<f32>(&l)?,
+            Precision::F64 => liver_case::<f64>(&l)?,
+        };
+        out.insert("liver".into(), v);
+    }
+    if has(Case::Scaling) {
+        let budget = args.iterations.unwrap_or(25);
+        let rows = match args.precision {
+            Precision::F32 => scaling_case::<f32>(scaling_max, budget, q)?,
+            Precision::F64 => scaling_case::<f64>(scaling_max, budget, q)?,
+        };
+        if let Some(p) = &args.plot {
+            plot_scaling(p, &rows, budget, args.precision)?;
+            progress(&format!("scaling: wrote {}", p.display()));
+        }
+        out.insert("scaling".into(), serde_json::to_value(&rows)?);
+    }
+    if has(Case::Memory) {
+        progress(&format!(
+            "memory: a {memory_nodes}-node phantom in a child process"
+        ));
+        let m = memory_case(memory_nodes)?;
+        out.insert(
+            "peak_rss_mb".into(),
+            m.get("vm_hwm_mb").cloned().unwrap_or(Value::Null),
+        );
+        out.insert("memory".into(), m);
+    }
+    out.insert("bench_process_peak_rss_mb".into(), json!(vm_hwm_mb()));
+    out.insert(
+        "machine_end".into(),
+        json!({"load_average": load_average()}),
+    );
+    let v = Value::Object(out);
+    let stdout = std::io::stdout();
+    let mut w = stdout.lock();
+    if args.json {
+        serde_json::to_writer(&mut w, &v)?;
+        writeln!(w)?;
+    } else {
+        write!(w, "{}", table(&v))?;
+    }
+    Ok(())
+}
+
+/// The liver scenario the full bench uses when it exists.
+pub const DEFAULT_SCENARIO: &str = "scenarios/bench/liver-smooth-1khz.toml";
+
+/// The phantom spacing (m) of the liver case without a scenario: about
+/// 50,000 nodes.
+const PHANTOM_SPACING_M: f64 = 0.0031;
+
+/// The relative static residual of the residual-ticks measurement.
+const RESIDUAL_TARGET: f64 = 1e-3;
+
+/// Ticks at most in the residual-ticks measurement.
+const RESIDUAL_TICK_LIMIT: usize = 1000;
+
+fn progress(msg: &str) {
+    eprintln!("bench: {msg}");
+}
+
+// ----- machine --------------------------------------------------------
+
+fn load_average() -> Option<[f64; 3]> {
+    let s = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let v: Vec<f64> = s
+        .split_whitespace()
+        .take(3)
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    (v.len() == 3).then(|| [v[0], v[1], v[2]])
+}
+
+fn cpu_model() -> Option<String> {
+    let s = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    s.lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, v)| v.trim().to_string())
+}
+
+fn machine() -> Value {
+    json!({
+        "cpus": std::thread::available_parallelism().map_or(0, |n| n.get()),
+        "cpu_model": cpu_model(),
+        "load_average": load_average(),
+        "os": std::env::consts::OS,
+        "arch": std::env::consts::ARCH,
+    })
+}
+
+/// A `/proc/self/status` entry in MB (`VmHWM`, `VmRSS`), if readable.
+fn status_mb(key: &str) -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with(key))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn vm_hwm_mb() -> Option<f64> {
+    status_mb("VmHWM:")
+}
+
+/// CPU time of the whole process (all threads), in seconds.
+fn process_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a
+    // constant Linux supports.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts);
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// CPU time of the calling thread, in seconds.
+fn thread_cpu_s() -> f64 {
+    hapticell_rt::clock::thread_cpu_ns() as f64 * 1e-9
+}
+
+// ----- statistics -----------------------------------------------------
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Nearest-rank quantile of sorted values.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+// ----- sweep ----------------------------------------------------------
+
+/// One row of the sweep table.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    /// Which kernel.
+    pub kernel: String,
+    /// Cells swept.
+    pub nodes: usize,
+    /// Threads.
+    pub threads: usize,
+    /// Cells times sweeps per second (median sweep time).
+    pub node_sweeps_per_s: f64,
+    /// Median time of one sweep (ms).
+    pub median_ms: f64,
+    /// Fastest sweep (ms).
+    pub min_ms: f64,
+    /// Median CPU time of one sweep, all threads together (ms): about
+    /// `threads * median_ms` on an idle machine, less when other processes
+    /// took the cores.
+    pub cpu_ms: f64,
+    /// Timed sweeps.
+    pub repeats: usize,
+    /// Largest difference to the reference kernel's output over one
+    /// sweep from the same state (m); 0 for the reference itself.
+    pub max_diff_to_reference_m: f64,
+}
+
+/// The benchmark box: `nodes` grid nodes per axis, 5 mm spacing, liver
+/// tissue, bottom fixed, a load on the top face.
+fn sweep_box(nodes: [usize; 3]) -> Result<Cnn<f32>> {
+    let h = 0.005;
+    let cubes = nodes.map(|n| n - 1);
+    let grid = Grid::new_box([0.0; 3], h, cubes, Material::liver()).context("benchmark box")?;
+    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).context("benchmark network")?;
+    let top_z = cubes[2] as f64 * h;
+    for n in cnn.cells().collect::<Vec<_>>() {
+        let p = cnn.position(n);
+        if p[2] <= 1e-9 {
+            cnn.fix(n, Components::ALL, [0.0; 3]);
+        } else if p[2] >= top_z - 1e-9 {
+            cnn.set_force(n, [0.0, 0.0, -1e-4]);
+        }
+    }
+    Ok(cnn)
+}
+
+/// A small deterministic pseudo-random state (m) at the free cells, so the
+/// sweep works on non-trivial numbers.
+fn seeded_state(cells: &[u32], len: usize) -> Field3<f32> {
+    let mut f = Field3::<f32>::zeros(len);
+    let mut s: u64 = 0x9e37_79b9_7f4a_7c15;
+    for &p in cells {
+        for a in 0..3 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            f.c[a][p as usize] = ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e-4;
+        }
+    }
+    f
+}
+
+/// One reference sweep of `s` from `u` into `out` on `threads` threads
+/// (scoped threads over contiguous halves of the cell list).
+fn reference_sweep(s: &Sweep<'_, f32>, u: &Field3<f32>, out: &mut Field3<f32>, threads: usize) {
+    if threads <= 1 {
+        kernel::sweep_range(s, u, out.slice_mut());
+        return;
+    }
+    let cells = s.op.cells;
+    let chunks: Vec<&[u32]> = cells.chunks(cells.len().div_ceil(threads).max(1)).collect();
+    std::thread::scope(|sc| {
+        let mut rest = Some(out.slice_mut());
+        for (i, part) in chunks.iter().enumerate() {
+            let r = rest.take().expect("the rest of the field");
+            let slice = match chunks.get(i + 1) {
+                Some(next) => {
+                    let (a, b) = r.split_at(next[0] as usize);
+                    rest = Some(b);
+                    a
+                }
+                None => r,
+            };
+            let sw = s.with_cells(part);
+            sc.spawn(move || kernel::sweep_range(&sw, u, slice));
+        }
+    });
+}
+
+fn sweep_case(box_nodes: [usize; 3], repeats: usize) -> Result<Vec<SweepRow>> {
+    let mut cnn = sweep_box(box_nodes)?;
+    let len = cnn.lattice().len();
+    let cells: Vec<u32> = cnn.lattice().cells.clone();
+    let u0 = seeded_state(&cells, len);
+    let s = cnn.static_sweep();
+    // The reference answer of one sweep from u0.
+    let mut want = u0.clone();
+    kernel::sweep_range(&s, &u0, want.slice_mut());
+    let mut rows = Vec::new();
+    for threads in [1usize, 2] {
+        let mut a = u0.clone();
+        let mut b = u0.clone();
+        // Warm-up, then timed sweeps ping-ponging between two buffers.
+        reference_sweep(&s, &a, &mut b, threads);
+        let got_diff = max_diff(&cells, &b, &want);
+        let mut times = Vec::with_capacity(repeats);
+        let mut cpu = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            let (t, c) = (Instant::now(), process_cpu_s());
+            reference_sweep(&s, &a, &mut b, threads);
+            times.push(t.elapsed().as_secs_f64());
+            cpu.push(process_cpu_s() - c);
+            std::mem::swap(&mut a, &mut b);
+        }
+        rows.push(sweep_row(
+            "reference",
+            cells.len(),
+            threads,
+            times,
+            cpu,
+            got_diff,
+        ));
+    }
+    Ok(rows)
+}
+
+fn max_diff(cells: &[u32], a: &Field3<f32>, b: &Field3<f32>) -> f64 {
+    let mut d = 0.0f64;
+    for &p in cells {
+        for c in 0..3 {
+            d = d.max((a.c[c][p as usize] as f64 - b.c[c][p as usize] as f64).abs());
+        }
+    }
+    d
+}
+
+fn sweep_row(
+    kernel: &str,
+    nodes: usize,
+    threads: usize,
+    mut times: Vec<f64>,
+    mut cpu: Vec<f64>,
+    diff: f64,
+) -> SweepRow {
+    let repeats = times.len();
+    let min = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let med = median(&mut times);
+    let cpu_med = median(&mut cpu);
+    progress(&format!(
+        "sweep: {kernel} kernel, {threads} thread(s): {:.1} M node-sweeps/s",
+        nodes as f64 / med / 1e6
+    ));
+    SweepRow {
+        kernel: kernel.into(),
+        nodes,
+        threads,
+        node_sweeps_per_s: nodes as f64 / med,
+        median_ms: med * 1e3,
+        min_ms: min * 1e3,
+        cpu_ms: cpu_med * 1e3,
+        repeats,
+        max_diff_to_reference_m: diff,
+    }
+}
+
+// ----- models ---------------------------------------------------------
+
+/// The phantom liver network at `h` (m), lowest layer of cells fixed (on a
+/// table, as in `hapticell demo`).
+fn phantom_network<T: Real>(h: f64) -> Result<Cnn<T>> {
+    let model = hapticell_mesh::phantom::try_liver(h)
+        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
+    let grid = model
+        .to_grid(vec![Material::liver()])
+        .context("liver phantom grid")?;
+    drop(model);
+    let mut cnn = Cnn::<T>::new(grid, CnnParams::default()).context("liver network")?;
+    let z_min = cnn
+        .cells()
+        .map(|n| cnn.position(n)[2])
+        .fold(f64::INFINITY, f64::min);
+    let base: Vec<NodeId> = cnn
+        .cells()
+        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
+        .collect();
+    for n in base {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    Ok(cnn)
+}
+
+/// The highest cell within a spacing of the model's x-y centre, and the
+/// centre `(x, y)` (m).
+fn top_centre<T: Real>(cnn: &Cnn<T>) -> Option<(NodeId, f64, f64)> {
+    let h = cnn.grid().spacing_m();
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for n in cnn.cells() {
+        let p = cnn.position(n);
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+    cnn.cells()
+        .filter(|&n| {
+            let p = cnn.position(n);
+            (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h
+        })
+        .max_by(|&a, &b| cnn.position(a)[2].total_cmp(&cnn.position(b)[2]))
+        .map(|n| (n, cx, cy))
+}
+
+/// A step load: 0.5 N downward spread over the cells within 1 cm (at least
+/// two spacings) of the top centre. Returns the loaded cells.
+fn apply_step_load<T: Real>(cnn: &mut Cnn<T>) -> Result<usize> {
+    let (top, _, _) = top_centre(cnn).context("the model has no top cell")?;
+    let r = (2.0 * cnn.grid().spacing_m()).max(0.01);
+    let nodes: Vec<NodeId> = cnn
+        .cells_in(&Region::Sphere {
+            center: cnn.position(top),
+            radius: r,
+        })
+        .into_iter()
+        .filter(|&n| cnn.fixed(n) == Components::NONE)
+        .collect();
+    if nodes.is_empty() {
+        bail!("no free cell under the step load");
+    }
+    let f = -0.5 / nodes.len() as f64;
+    for &n in &nodes {
+        cnn.set_force(n, [0.0, 0.0, f]);
+    }
+    Ok(nodes.len())
+}
+
+/// The phantom spacing (m) for about `nodes` nodes, from the node count at a
+/// calibration spacing (node count ~ h^-3).
+fn phantom_spacing_for(nodes: usize) -> Result<f64> {
+    let h0 = 0.006;
+    let model = hapticell_mesh::phantom::try_liver(h0)
+        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h0} m: {e}"))?;
+    let n0 = model.cell_count() as f64;
+    Ok(h0 * (n0 / nodes as f64).cbrt())
+}
+
+// ----- liver ----------------------------------------------------------
+
+struct LiverOptions {
+    scenario: Option<PathBuf>,
+    quick: bool,
+    ticks: usize,
+    iterations: Option<usize>,
+}
+
+/// The liver case's model: network, tool and path.
+struct LiverSetup<T: Real> {
+    cnn: Cnn<T>,
+    source: String,
+    tool_radius_m: f64,
+    device: String,
+    path: Trajectory,
+    iterations: usize,
+}
+
+fn liver_setup<T: Real>(o: &LiverOptions) -> Result<LiverSetup<T>> {
+    if let Some(p) = &o.scenario {
+        let sc = Scenario::load(p).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let model = Model::build(&sc).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let Some(tool) = &sc.tool else {
+            bail!("--scenario {}: needs a [tool] path", p.display());
+        };
+        let path =
+            Trajectory::from_keyframes(&tool.item.path).context("the scenario's tool path")?;
+        let cnn = convert::<T>(&model.cnn)?;
+        return Ok(LiverSetup {
+            cnn,
+            source: p.display().to_string(),
+            tool_radius_m: tool.item.radius_m,
+            device: tool.item.device.clone(),
+            path,
+            iterations: o.iterations.unwrap_or(model.options.max_iterations.min(25)),
+        });
+    }
+    let h = if o.quick { 0.02 } else { PHANTOM_SPACING_M };
+    let cnn = phantom_network::<T>(h)?;
+    let (top, cx, cy) = top_centre(&cnn).context("the phantom has no top cell")?;
+    let radius = 0.01;
+    let z_contact = cnn.position(top)[2] + radius + 0.5 * h;
+    let keys = super::demo::press_path(10.0, cx, cy, z_contact, 0.006);
+    Ok(LiverSetup {
+        cnn,
+        source: format!("built-in phantom, h = {h} m"),
+        tool_radius_m: radius,
+        device: "falcon".into(),
+        path: Trajectory::from_keyframes(&keys).context("press path")?,
+        iterations: o.iterations.unwrap_or(25),
+    })
+}
+
+/// The scenario's f64 network in precision `T`: rebuilt from its grid with
+/// the same constraints and loads (the scenario builder makes f64).
+fn convert<T: Real>(src: &Cnn<f64>) -> Result<Cnn<T>> {
+    let mut cnn = Cnn::<T>::new(
+        src.grid().clone(),
+        CnnParams {
+            templates: src.templates().kind,
+            displacement_scale_m: Some(src.displacement_scale_m()),
+        },
+    )
+    .context("network")?;
+    for n in src.cells() {
+        let c = src.fixed(n);
+        if c != Components::NONE {
+            cnn.fix(n, c, src.displacement(n));
+        }
+        let f = src.force(n);
+        if f != [0.0; 3] {
+            cnn.set_force(n, f);
+        }
+    }
+    Ok(cnn)
+}
+
+fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
+    progress("liver: building the model");
+    let t_build = Instant::now();
+    let setup = liver_setup::<T>(o)?;
+    let build_s = t_build.elapsed().as_secs_f64();
+    let nodes = setup.cnn.cell_count();
+    progress(&format!(
+        "liver: {} nodes ({}), {} iterations per tick",
+        nodes, setup.source, setup.iterations
+    ));
+    // 1. Residual ticks after a step load, with the tick's budget.
+    let mut rcnn = setup.cnn.clone();
+    let loaded = apply_step_load(&mut rcnn)?;
+    let opts = SolveOptions {
+        tolerance: RESIDUAL_TARGET,
+        max_iterations: setup.iterations,
+        method: Method::Cg,
+    };
+    let limit = if o.quick { 200 } else { RESIDUAL_TICK_LIMIT };
+    let mut residual_ticks = None;
+    let mut history = Vec::new();
+    let t_res = Instant::now();
+    for tick in 1..=limit {
+        let r = rcnn.solve_static(&opts);
+        history.push(r.relative_residual);
+        if r.relative_residual < RESIDUAL_TARGET {
+            residual_ticks = Some(tick);
+            break;
+        }
+        if t_res.elapsed().as_secs_f64() > 120.0 {
+            break;
+        }
+    }
+    progress(&format!(
+        "liver: residual below {RESIDUAL_TARGET:e} after {} ticks",
+        residual_ticks.map_or(format!("more than {}", history.len()), |t| t.to_string())
+    ));
+    drop(rcnn);
+
+    // 2. Tick compute over the scenario's press, compressed into `ticks`.
+    let mut cfg = SceneConfig::new(setup.tool_radius_m);
+    cfg.device = hapticell_core::haptics::DeviceSpec::preset(&setup.device)
+        .unwrap_or_else(hapticell_core::haptics::DeviceSpec::falcon);
+    cfg.solve.max_iterations = setup.iterations.max(1);
+    let mut scene = HapticScene::new(setup.cnn, cfg).context("cannot set up the haptic scene")?;
+    let dt = 1e-3;
+    let end = setup.path.end_s();
+    let mut times = Vec::with_capacity(o.ticks);
+    let mut cpu = Vec::with_capacity(o.ticks);
+    let mut contact_ticks = 0usize;
+    let mut max_force: f64 = 0.0;
+    let t_all = Instant::now();
+    for k in 0..o.ticks {
+        let t_path = end * (k as f64 + 0.5) / o.ticks as f64;
+        let (pos, _) = setup.path.sample(t_path);
+        let (t, c) = (Instant::now(), thread_cpu_s());
+        let out = scene.tick(pos, dt);
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+        cpu.push((thread_cpu_s() - c) * 1e6);
+        contact_ticks += usize::from(out.contact);
+        let f = out.force_n;
+        max_force = max_force.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+        if t_all.elapsed().as_secs_f64() > 60.0 && k >= 10 {
+            progress(&format!("liver: stopped after {} ticks (60 s)", k + 1));
+            break;
+        }
+    }
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    times.sort_by(f64::total_cmp);
+    let p50 = quantile(&times, 0.5);
+    let p99 = quantile(&times, 0.99);
+    let max = *times.last().unwrap_or(&f64::NAN);
+    cpu.sort_by(f64::total_cmp);
+    let cpu_us = json!({
+        "p50": quantile(&cpu, 0.5),
+        "p99": quantile(&cpu, 0.99),
+        "max": cpu.last().copied(),
+    });
+    progress(&format!(
+        "liver: tick compute p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us over {} ticks",
+        times.len()
+    ));
+    Ok(json!({
+        "source": setup.source,
+        "nodes": nodes,
+        "spacing_m": scene.cnn().grid().spacing_m(),
+        "precision": std::any::type_name::<T>(),
+        "solver": "cg, reference kernels",
+        "iterations_per_tick": setup.iterations,
+        "residual_ticks": residual_ticks,
+        "residual_target": RESIDUAL_TARGET,
+        "residual_tick_limit": limit,
+        "residual_after_ticks": history,
+        "step_load": {"force_n": [0.0, 0.0, -0.5], "cells": loaded},
+        "compute_us": {"p50": p50, "p99": p99, "max": max, "mean": mean},
+        "compute_cpu_us": cpu_us,
+        "ticks": times.len(),
+        "contact_ticks": contact_ticks,
+        "max_force_n": max_force,
+        "build_s": build_s,
+        "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
+    }))
+}
+
+// ----- scaling --------------------------------------------------------
+
+/// One row of the scaling table.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingRow {
+    /// Cells of the model.
+    pub nodes: usize,
+    /// Padded lattice nodes (what the per-node arrays span).
+    pub lattice_nodes: usize,
+    /// Phantom spacing (m).
+    pub spacing_m: f64,
+    /// Median time of one tick's physics (ms).
+    pub tick_ms: f64,
+    /// `tick_ms` per node (ns).
+    pub ns_per_node: f64,
+    /// Median CPU time of one tick (ms); below `tick_ms` when other
+    /// processes took the core.
+    pub cpu_ms: f64,
+    /// Timed ticks.
+    pub repeats: usize,
+}
+
+fn scaling_case<T: Real>(max_nodes: usize, budget: usize, quick: bool) -> Result<Vec<ScalingRow>> {
+    let mut targets: Vec<usize> = [
+        1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000, 10_000_000,
+    ]
+    .into_iter()
+    .filter(|&n| n <= max_nodes)
+    .collect();
+    if targets.last() != Some(&max_nodes) && !targets.is_empty() && max_nodes > targets[0] {
+        targets.push(max_nodes);
+    }
+    let opts = SolveOptions {
+        tolerance: 0.0,
+        max_iterations: budget,
+        method: Method::Cg,
+    };
+    let mut rows = Vec::new();
+    for n in targets {
+        let h = phantom_spacing_for(n)?;
+        let mut cnn = phantom_network::<T>(h)?;
+        apply_step_load(&mut cnn)?;
+        let nodes = cnn.cell_count();
+        let dt = 1e-3;
+        // One untimed step, then the median of timed steps (fewer on
+        // large models, at least 3).
+        cnn.step(dt, &opts);
+        let repeats = if quick {
+            2
+        } else {
+            (2_000_000 / nodes).clamp(3, 50)
+        };
+        let mut times = Vec::with_capacity(repeats);
+        let mut cpu = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            let (t, c) = (Instant::now(), thread_cpu_s());
+            let r = cnn.step(dt, &opts);
+            times.push(t.elapsed().as_secs_f64());
+            cpu.push(thread_cpu_s() - c);
+            std::hint::black_box(r);
+        }
+        let med = median(&mut times);
+        let cpu_med = median(&mut cpu);
+        progress(&format!(
+            "scaling: {nodes} nodes (h = {:.2} mm): {:.2} ms per tick, {:.0} ns per node",
+            h * 1e3,
+            med * 1e3,
+            med * 1e9 / nodes as f64
+        ));
+        rows.push(ScalingRow {
+            nodes,
+            lattice_nodes: cnn.lattice().len(),
+            spacing_m: h,
+            tick_ms: med * 1e3,
+            ns_per_node: med * 1e9 / nodes as f64,
+            cpu_ms: cpu_med * 1e3,
+            repeats,
+        });
+    }
+    Ok(rows)
+}
+
+fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize, p: Precision) -> Result<()> {
+    use plotters::prelude::*;
+    if rows.is_empty() {
+        bail!("--plot: the scaling case measured no model");
+    }
+    let _ = plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        epaint_default_fonts::UBUNTU_LIGHT,
+    );
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create folder {}", dir.display()))?;
+    }
+    let (x0, x1) = (
+        rows.iter()
+            .map(|r| r.nodes as f64)
+            .fold(f64::INFINITY, f64::min)
+            / 1.5,
+        rows.iter().map(|r| r.nodes as f64).fold(0.0, f64::max) * 1.5,
+    );
+    let (y0, y1) = (
+        rows.iter().map(|r| r.tick_ms).fold(f64::INFINITY, f64::min) / 2.0,
+        rows.iter().map(|r| r.tick_ms).fold(0.0, f64::max) * 2.0,
+    );
+    let e = |x: &dyn std::fmt::Display| anyhow::anyhow!("plotting failed: {x}");
+    {
+        let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let prec = match p {
+            Precision::F32 => "f32",
+            Precision::F64 => "f64",
+        };
+        let title = format!(
+            "Tick cost against model size (dynamic step, {budget} CG iterations, {prec}, 1 thread)"
+        );
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+            .map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("nodes")
+            .y_desc("one tick's physics (ms)")
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 17))
+            .x_label_formatter(&|v| format!("{v:.0e}"))
+            .y_label_formatter(&|v| {
+                if *v >= 1.0 {
+                    format!("{v:.0}")
+                } else {
+                    format!("{v:.2}")
+                }
+            })
+            .draw()
+            .map_err(|x| e(&x))?;
+        let blue = RGBColor(31, 119, 180);
+        let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.nodes as f64, r.tick_ms)).collect();
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), blue.stroke_width(2)))
+            .map_err(|x| e(&x))?
+            .label("measured (median)")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(3))
+            });
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 5, blue.filled())))
+            .map_err(|x| e(&x))?;
+        // Linear reference through the largest model: cost = c * nodes.
+        let last = rows.last().expect("non-empty");
+        let c = last.tick_ms / last.nodes as f64;
+        let grey = RGBColor(127, 127, 127);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(x0, c * x0), (x1, c * x1)],
+                8,
+                6,
+                grey.stroke_width(2),
+            ))
+            .map_err(|x| e(&x))?
+            .label("linear in nodes, through the largest model")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(3))
+            });
+        let red = RGBColor(214, 39, 40);
+        chart
+            .draw_series(LineSeries::new([(x0, 1.0), (x1, 1.0)], red.stroke_width(1)))
+            .map_err(|x| e(&x))?
+            .label("the 1 kHz tick (1 ms)")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    Ok(())
+}
+
+// ----- memory ---------------------------------------------------------
+
+fn memory_case(nodes: usize) -> Result<Value> {
+    let exe = std::env::current_exe().context("cannot find the hapticell executable")?;
+    let out = Command::new(&exe)
+        .args([
+            "bench",
+            "--memory-child",
+            "--memory-nodes",
+            &nodes.to_string(),
+        ])
+        .output()
+        .with_context(|| format!("cannot run {}", exe.display()))?;
+    if !out.status.success() {
+        bail!(
+            "the memory child failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let v: Value = serde_json::from_slice(&out.stdout).context("the memory child's report")?;
+    progress(&format!(
+        "memory: {} nodes, peak resident {:.1} MB",
+        v["nodes"],
+        v["vm_hwm_mb"].as_f64().unwrap_or(f64::NAN)
+    ));
+    Ok(v)
+}
+
+/// The memory child: builds the phantom of about `nodes` nodes in f32,
+/// steps it, prints `{"nodes", "vm_hwm_mb", "phases": [...]}`.
+fn memory_child(nodes: usize) -> Result<()> {
+    let mut phases = Vec::new();
+    let mut mark = |name: &str| {
+        phases.push(json!({
+            "phase": name,
+            "vm_hwm_mb": vm_hwm_mb(),
+            "vm_rss_mb": status_mb("VmRSS:"),
+        }));
+    };
+    mark("start");
+    let h = phantom_spacing_for(nodes)?;
+    mark("calibrated");
+    let model = hapticell_mesh::phantom::try_liver(h)
+        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
+    mark("voxelized");
+    let grid = model
+        .to_grid(vec![Material::liver()])
+        .context("liver phantom grid")?;
+    drop(model);
+    mark("grid");
+    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).context("liver network")?;
+    mark("network");
+    let z_min = cnn
+        .cells()
+        .map(|n| cnn.position(n)[2])
+        .fold(f64::INFINITY, f64::min);
+    let base: Vec<NodeId> = cnn
+        .cells()
+        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
+        .collect();
+    for n in base {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    apply_step_load(&mut cnn)?;
+    let opts = SolveOptions {
+        tolerance: 0.0,
+        max_iterations: 5,
+        method: Method::Cg,
+    };
+    for _ in 0..3 {
+        cnn.step(1e-3, &opts);
+    }
+    mark("stepped");
+    let lattice = cnn.lattice().len();
+    let v = json!({
+        "model": "built-in phantom, f32",
+        "nodes": cnn.cell_count(),
+        "lattice_nodes": lattice,
+        "spacing_m": h,
+        "templates": cnn.templates().keys.len(),
+        "vm_hwm_mb": vm_hwm_mb(),
+        "bytes_per_node": vm_hwm_mb().map(|m| m * 1024.0 * 1024.0 / cnn.cell_count() as f64),
+        "target_mb": 250.0,
+        "phases": phases,
+    });
+    println!("{v}");
+    Ok(())
+}
+
+// ----- table ----------------------------------------------------------
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+/// A JSON value as plain text (strings without quotes), for padding.
+fn t(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Null => "-".into(),
+        v => v.to_string(),
+    }
+}
+
+fn table(v: &Value) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let m = &v["machine"];
+    let _ = writeln!(
+        s,
+        "machine: {} cpus, {}, load average {}",
+        m["cpus"],
+        m["cpu_model"].as_str().unwrap_or("unknown cpu"),
+        m["load_average"]
+    );
+    if v["quick"].as_bool() == Some(true) {
+        let _ = writeln!(s, "(--quick: small cases, the numbers mean nothing)");
+    }
+    if let Some(rows) = v["sweep"].as_array() {
+        let _ = writeln!(s, "\nsweep (hex templates, f32, median of repeated sweeps)");
+        let _ = writeln!(
+            s,
+            "  {:<10} {:>8} {:>7} {:>16} {:>10} {:>8} {:>12}",
+            "kernel", "nodes", "threads", "M node-sweeps/s", "median ms", "cpu ms", "diff to ref"
+        );
+        for r in rows {
+            let _ = writeln!(
+                s,
+                "  {:<10} {:>8} {:>7} {:>16.1} {:>10.3} {:>8.3} {:>12.1e}",
+                t(&r["kernel"]),
+                t(&r["nodes"]),
+                t(&r["threads"]),
+                f(&r["node_sweeps_per_s"]) / 1e6,
+                f(&r["median_ms"]),
+                f(&r["cpu_ms"]),
+                f(&r["max_diff_to_reference_m"])
+            );
+        }
+    }
+    let l = &v["liver"];
+    if l.is_object() {
+        let c = &l["compute_us"];
+        let _ = writeln!(
+            s,
+            "\nliver: {} nodes ({}), {}, {} iterations per tick",
+            l["nodes"],
+            l["source"].as_str().unwrap_or(""),
+            l["precision"].as_str().unwrap_or(""),
+            l["iterations_per_tick"]
+        );
+        let _ = writeln!(
+            s,
+            "  tick compute us: p50 {:.0}  p99 {:.0}  max {:.0}  (over {} ticks, {} in contact)",
+            f(&c["p50"]),
+            f(&c["p99"]),
+            f(&c["max"]),
+            l["ticks"],
+            l["contact_ticks"]
+        );
+        let cc = &l["compute_cpu_us"];
+        let _ = writeln!(
+            s,
+            "  tick cpu us:     p50 {:.0}  p99 {:.0}  max {:.0}",
+            f(&cc["p50"]),
+            f(&cc["p99"]),
+            f(&cc["max"])
+        );
+        let rt = match l["residual_ticks"].as_u64() {
+            Some(t) => t.to_string(),
+            None => format!(
+                "not within {} ticks",
+                l["residual_after_ticks"].as_array().map_or(0, |a| a.len())
+            ),
+        };
+        let _ = writeln!(
+            s,
+            "  residual ticks (static relative residual < 1e-3): {rt}"
+        );
+    }
+    if let Some(rows) = v["scaling"].as_array() {
+        let _ = writeln!(s, "\nscaling (one tick's physics, median)");
+        let _ = writeln!(
+            s,
+            "  {:>9} {:>10} {:>12} {:>12} {:>10}",
+            "nodes", "h (mm)", "tick ms", "ns per node", "cpu ms"
+        );
+        for r in rows {
+            let _ = writeln!(
+                s,
+                "  {:>9} {:>10.2} {:>12.2} {:>12.0} {:>10.2}",
+                t(&r["nodes"]),
+                f(&r["spacing_m"]) * 1e3,
+                f(&r["tick_ms"]),
+                f(&r["ns_per_node"]),
+                f(&r["cpu_ms"])
+            );
+        }
+    }
+    let mem = &v["memory"];
+    if mem.is_object() {
+        let _ = writeln!(
+            s,
+            "\nmemory: {} nodes ({}): peak resident {:.1} MB (target 250 MB)",
+            mem["nodes"],
+            mem["model"].as_str().unwrap_or(""),
+            f(&mem["vm_hwm_mb"])
+        );
+        if let Some(ph) = mem["phases"].as_array() {
+            for p in ph {
+                let _ = writeln!(
+                    s,
+                    "  after {:<11} peak {:7.1} MB, resident {:7.1} MB",
+                    p["phase"].as_str().unwrap_or(""),
+                    f(&p["vm_hwm_mb"]),
+                    f(&p["vm_rss_mb"])
+                );
+            }
+        }
+    }
+    s
 }
