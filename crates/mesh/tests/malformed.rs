@@ -253,7 +253,142 @@ fn real_files_with_defects() {
     LARGEST.store(0, Ordering::Relaxed);
     let e = voxelize_path(&p, 1e-5, Units::M, &VoxelizeOptions::default()).unwrap_err();
     assert!(LARGEST.load(Ordering::Relaxed) < LIMIT);
-    assert!(e.to_string().contains("larger spacing"), "{e}");
+    // The refusal carries the estimate (cubes, nodes and megabytes).
+    let e = e.to_string();
+    assert!(
+        e.contains("larger spacing") && e.contains(" MB of state"),
+        "{e}"
+    );
     let e = voxelize_path(&p, -1.0, Units::M, &VoxelizeOptions::default()).unwrap_err();
     assert!(e.to_string().contains("spacing"), "{e}");
+}
+
+/// Degenerate and inverted tetrahedra, self-intersecting surfaces, and
+/// damaged model files: each is refused with its error or handled by a
+/// stated rule.
+#[test]
+fn degenerate_inverted_self_intersecting_and_damaged_models() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let opts = VoxelizeOptions::default();
+    let Mesh::Tet(good) = tet_cube() else {
+        unreachable!()
+    };
+    let reference = voxelize_mesh(&Mesh::Tet(good.clone()), 0.1, &opts).unwrap();
+    assert!(reference.active_count() > 900);
+
+    // Inverted tets (negative orientation) cover the same space: handled,
+    // the same cubes are kept.
+    let mut inverted = good.clone();
+    for t in &mut inverted.tets {
+        t.swap(1, 2);
+    }
+    let m = voxelize_mesh(&Mesh::Tet(inverted), 0.1, &opts).unwrap();
+    assert_eq!(m.active, reference.active, "inverted tets change the model");
+
+    // Degenerate tets (a repeated vertex, four coplanar vertices) cover
+    // nothing: beside good ones they change nothing ...
+    let mut mixed = good.clone();
+    mixed.tets.push([0, 0, 1, 2]);
+    mixed.tets.push([0, 1, 2, 3]); // the face z = 0: coplanar
+    let m = voxelize_mesh(&Mesh::Tet(mixed), 0.1, &opts).unwrap();
+    assert_eq!(
+        m.active, reference.active,
+        "degenerate tets change the model"
+    );
+    // ... and a mesh of degenerate tets only is refused with a clear error.
+    let flat = Mesh::Tet(TetMesh {
+        positions: good.positions.clone(),
+        tets: vec![[0, 1, 2, 3], [4, 5, 6, 7], [0, 0, 0, 0]],
+    });
+    LARGEST.store(0, Ordering::Relaxed);
+    let e = voxelize_mesh(&flat, 0.1, &opts).unwrap_err().to_string();
+    assert!(LARGEST.load(Ordering::Relaxed) < LIMIT);
+    assert!(e.contains("no cube is kept"), "{e}");
+    // The same through the reader (a Gmsh file of one flat tet).
+    let msg = must_fail(
+        "gmsh flat tet",
+        b"$NOD\n4\n1 0 0 0\n2 1 0 0\n3 0 1 0\n4 1 1 0\n$ENDNOD\n$ELM\n1\n1 4 1 1 4 1 2 3 4\n$ENDELM\n",
+        Format::Gmsh,
+    );
+    assert!(msg.contains("no cube is kept"), "{msg}");
+
+    // A self-intersecting closed surface (two overlapping cubes in one
+    // mesh): handled by ray parity, the rule the voxelizer states: space
+    // inside both counts as outside. Never a panic, never an error.
+    let a = surf_cube();
+    let mut both = a.clone();
+    let off = both.positions.len() as u32;
+    both.positions.extend(
+        a.positions
+            .iter()
+            .map(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]),
+    );
+    both.triangles
+        .extend(a.triangles.iter().map(|t| t.map(|v| v + off)));
+    both.check_closed().unwrap();
+    let m = voxelize_mesh(&Mesh::Surface(both), 0.05, &opts).unwrap();
+    let v = m.model_volume_m3();
+    // Parity keeps the two L-shaped pieces (7/8 m^3 each), which touch
+    // only along edges: the smaller-or-equal one is reported as an island
+    // and dropped (the voxelizer's default), one piece is kept.
+    assert!(
+        (v - 0.875).abs() < 0.05,
+        "self-intersecting surface: {v} m^3"
+    );
+    assert_eq!(m.islands.islands, 1, "{:?}", m.islands);
+    assert!(m.islands.dropped);
+
+    // Damaged model files.
+    let model = hapticell_mesh::phantom::liver(0.02);
+    let bytes = hapticell_mesh::model_file::model_to_bytes(&model);
+    let from = hapticell_mesh::model_file::model_from_bytes;
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("empty model", vec![], "bad magic"),
+        (
+            "wrong magic",
+            [b"HCMODEX\0", &bytes[8..]].concat(),
+            "bad magic",
+        ),
+        (
+            "a mesh as a model",
+            b"$MeshFormat\n2.2 0 8\n".to_vec(),
+            "bad magic",
+        ),
+        ("header only", bytes[..24].to_vec(), "truncated"),
+        ("truncated", bytes[..bytes.len() / 2].to_vec(), "truncated"),
+        (
+            "one byte short",
+            bytes[..bytes.len() - 1].to_vec(),
+            "truncated",
+        ),
+        (
+            "another version",
+            {
+                let mut b = bytes.clone();
+                b[8..12].copy_from_slice(&2u32.to_le_bytes());
+                b
+            },
+            "format version 2",
+        ),
+        (
+            "a flipped bit",
+            {
+                let mut b = bytes.clone();
+                let i = b.len() / 3;
+                b[i] ^= 4;
+                b
+            },
+            "checksum",
+        ),
+    ];
+    for (name, b, expect) in cases {
+        LARGEST.store(0, Ordering::Relaxed);
+        let e = from(&b).unwrap_err().to_string();
+        assert!(LARGEST.load(Ordering::Relaxed) < LIMIT, "{name}");
+        assert!(!e.contains('\n'), "{name}: {e}");
+        assert!(
+            e.contains(expect),
+            "{name}: `{e}` does not mention `{expect}`"
+        );
+    }
 }
