@@ -1,38 +1,49 @@
-//! Relaxation throughput of the plain CNN: node-sweeps per second.
+//! Relaxation throughput of the plain CNN: node-sweeps per second, the
+//! reference kernel against the fast one, measured in the same run.
 //!
 //! One sweep is one residual `b - K u` plus the cell update with output
-//! saturation over every cell ([`hapticell_core::kernel::sweep_range`]),
-//! double-buffered. Criterion's "elements" are cells, so its throughput is
-//! node-sweeps per second.
+//! saturation over every cell, double-buffered
+//! ([`hapticell_core::kernel::sweep_range`] for the reference,
+//! [`hapticell_core::kernel::fast::Plan::sweep`] for the fast path).
+//! Criterion's "elements" are cells, so its throughput is node-sweeps per
+//! second.
 //!
-//! Boxes of about 1e3, 1e4, 1e5 and 1e6 nodes (hex templates, liver,
-//! bottom fixed, top pressed), f32 (the real-time precision) and f64, on
-//! one thread and on two. Two threads split the cell list into contiguous
-//! halves; since cells are sorted by padded index, each half writes a
-//! contiguous range of the output (`split_at_mut`, no `unsafe`). The two
-//! workers are spawned per sweep with `std::thread::scope`, so the
-//! two-thread numbers include a spawn and join (tens of microseconds) per
-//! sweep: that dominates small boxes and is an upper bound on the cost a
-//! persistent worker pool would pay.
+//! The model: a 64 x 64 x 32-node box (63 x 63 x 31 cubes, 131,072 nodes),
+//! hex templates (full 27-neighbour 3x3 coupling), liver, f32, bottom layer
+//! fixed, top face pressed. Cases:
 //!
-//! Run: `cargo bench -p hapticell-core --bench relaxation`.
+//! * `reference/1t`: the reference kernel on one thread;
+//! * `fast-<level>/1t`: the fast kernel pinned to each SIMD level this CPU
+//!   supports (baseline SSE2, AVX2+FMA, AVX-512);
+//! * `fast/1t`, `fast/2t`: the fast kernel at the detected level, on the
+//!   calling thread alone and on the runtime's persistent worker pool with
+//!   two threads (`hapticell_rt::workers::Pool`, the same source file,
+//!   included here), the caller taking a share;
+//! * `reference/2t`: the reference kernel chunked the same way on the pool.
+//!
+//! Run: `cargo bench -p hapticell-core --bench relaxation`. The ratio
+//! fast/reference printed at the end is from this run.
 
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{
-    BenchmarkId, Criterion, SamplingMode, Throughput, criterion_group, criterion_main,
-};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use hapticell_core::exec::{Executor, Serial};
 use hapticell_core::field::Field3;
-use hapticell_core::kernel::{Sweep, sweep_range};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Real, Region};
+use hapticell_core::kernel::fast::Level;
+use hapticell_core::kernel::sweep_range;
+use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 
-/// A box of `n^3` cubes, `(n + 1)^3` nodes, bottom fixed, top pressed.
-fn model<T: Real>(n: usize) -> Cnn<T> {
+#[allow(dead_code)]
+#[path = "../../rt/src/workers.rs"]
+mod workers;
+
+/// A box of `n` cubes, bottom fixed, top pressed.
+fn model(n: [usize; 3]) -> Cnn<f32> {
     let h = 0.002;
-    let grid = Grid::new_box([0.0; 3], h, [n, n, n], Material::liver()).unwrap();
-    let mut cnn = Cnn::<T>::new(grid, CnnParams::default()).unwrap();
-    let top = n as f64 * h;
+    let grid = Grid::new_box([0.0; 3], h, n, Material::liver()).unwrap();
+    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
+    let top = n[2] as f64 * h;
     let bottom = Region::Box {
         min: [-1.0; 3],
         max: [1.0, 1.0, 1e-9],
@@ -51,74 +62,154 @@ fn model<T: Real>(n: usize) -> Cnn<T> {
     cnn
 }
 
-fn one_thread<T: Real>(s: &Sweep<'_, T>, u: &Field3<T>, out: &mut Field3<T>) -> f64 {
-    sweep_range(s, u, out.slice_mut())
-}
-
-fn two_threads<T: Real>(
-    s: &Sweep<'_, T>,
-    cells: &[u32],
-    u: &Field3<T>,
-    out: &mut Field3<T>,
-) -> f64 {
-    let mid = cells.len() / 2;
-    let (lo, hi) = out.slice_mut().split_at(cells[mid] as usize);
-    let (c0, c1) = cells.split_at(mid);
-    let (s0, s1) = (s.with_cells(c0), s.with_cells(c1));
-    std::thread::scope(|scope| {
-        let h = scope.spawn(move || sweep_range(&s1, u, hi));
-        let r0 = sweep_range(&s0, u, lo);
-        r0 + h.join().expect("worker panicked")
-    })
-}
-
-fn bench_precision<T: Real>(c: &mut Criterion, name: &str) {
-    // 9^3 = 729 .. 10^3 cubes: about 1e3, 1e4, 1e5, 1e6 nodes.
-    for n in [10usize, 21, 46, 99] {
-        let mut cnn = model::<T>(n);
-        let nodes = cnn.cell_count();
-        let len = cnn.lattice().len();
-        let cells = cnn.lattice().cells.clone();
-        let sweep = cnn.static_sweep();
-        let mut group = c.benchmark_group(format!("relaxation/{name}"));
-        group.throughput(Throughput::Elements(nodes as u64));
-        if nodes > 200_000 {
-            group
-                .sample_size(10)
-                .sampling_mode(SamplingMode::Flat)
-                .warm_up_time(Duration::from_millis(500))
-                .measurement_time(Duration::from_secs(3));
-        } else {
-            group
-                .sample_size(10)
-                .warm_up_time(Duration::from_millis(300))
-                .measurement_time(Duration::from_secs(1));
-        }
-        for threads in [1usize, 2] {
-            let (mut u, mut out) = (Field3::<T>::zeros(len), Field3::<T>::zeros(len));
-            group.bench_with_input(
-                BenchmarkId::new(format!("{threads}t"), nodes),
-                &threads,
-                |b, &threads| {
-                    b.iter(|| {
-                        let rr = if threads == 1 {
-                            one_thread(&sweep, &u, &mut out)
-                        } else {
-                            two_threads(&sweep, &cells, &u, &mut out)
-                        };
-                        std::mem::swap(&mut u, &mut out);
-                        black_box(rr)
-                    })
-                },
-            );
-        }
-        group.finish();
-    }
-}
-
 fn relaxation(c: &mut Criterion) {
-    bench_precision::<f32>(c, "f32");
-    bench_precision::<f64>(c, "f64");
+    let mut cnn = model([63, 63, 31]);
+    let nodes = cnn.cell_count();
+    let len = cnn.lattice().len();
+    let pool = workers::Pool::new(2).expect("two threads");
+    let mut group = c.benchmark_group("relaxation/f32-hex-64x64x32");
+    group.throughput(Throughput::Elements(nodes as u64));
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2));
+    let (mut u, mut out) = (Field3::<f32>::zeros(len), Field3::<f32>::zeros(len));
+    // Reference, one thread.
+    {
+        let fs = cnn.fast_sweep();
+        group.bench_function(BenchmarkId::new("reference", "1t"), |b| {
+            b.iter(|| {
+                let rr = sweep_range(&fs.sweep, &u, out.slice_mut());
+                std::mem::swap(&mut u, &mut out);
+                black_box(rr)
+            })
+        });
+    }
+    // Fast, each supported level, one thread.
+    let detected = cnn.plan().level();
+    for level in Level::supported() {
+        cnn.plan_mut().set_level(level);
+        let fs = cnn.fast_sweep();
+        group.bench_function(
+            BenchmarkId::new(format!("fast-{}", level.name()), "1t"),
+            |b| {
+                b.iter(|| {
+                    let rr = fs.run(&u, &mut out, &Serial);
+                    std::mem::swap(&mut u, &mut out);
+                    black_box(rr)
+                })
+            },
+        );
+    }
+    cnn.plan_mut().set_level(detected);
+    // Fast at the detected level, 1 and 2 threads.
+    for (threads, exec) in [(1usize, &Serial as &dyn Executor), (2, &pool)] {
+        let fs = cnn.fast_sweep();
+        group.bench_function(BenchmarkId::new("fast", format!("{threads}t")), |b| {
+            b.iter(|| {
+                let rr = fs.run(&u, &mut out, exec);
+                std::mem::swap(&mut u, &mut out);
+                black_box(rr)
+            })
+        });
+    }
+    // Reference, chunked on the pool (two threads).
+    {
+        let fs = cnn.fast_sweep();
+        let plan = fs.plan;
+        let chunks: Vec<(Vec<u32>, std::ops::Range<usize>)> = (0..plan.chunks())
+            .map(|i| {
+                (
+                    plan.chunk_cells(i).map(|p| p as u32).collect(),
+                    plan.chunk_nodes(i),
+                )
+            })
+            .collect();
+        group.bench_function(BenchmarkId::new("reference", "2t"), |b| {
+            b.iter(|| {
+                let parts: Vec<
+                    std::sync::Mutex<Option<hapticell_core::field::FieldSliceMut<'_, f32>>>,
+                > = {
+                    let mut rest = out.slice_mut();
+                    let mut v = Vec::with_capacity(chunks.len());
+                    for (_, r) in &chunks {
+                        let (_, tail) = rest.split_at(r.start);
+                        let (mine, tail) = tail.split_at(r.end);
+                        v.push(std::sync::Mutex::new(Some(mine)));
+                        rest = tail;
+                    }
+                    v
+                };
+                let sums: Vec<std::sync::Mutex<f64>> = (0..chunks.len())
+                    .map(|_| std::sync::Mutex::new(0.0))
+                    .collect();
+                pool.for_each(chunks.len(), &|i| {
+                    let o = parts[i].lock().unwrap().take().unwrap();
+                    let s = fs.sweep.with_cells(&chunks[i].0);
+                    *sums[i].lock().unwrap() = sweep_range(&s, &u, o);
+                });
+                drop(parts);
+                std::mem::swap(&mut u, &mut out);
+                black_box(sums.iter().map(|s| *s.lock().unwrap()).sum::<f64>())
+            })
+        });
+    }
+    group.finish();
+    // CPU-time throughput of the calling thread (one-thread cases), less
+    // sensitive to a loaded machine than wall time (skipped when criterion
+    // is given a filter).
+    if std::env::args().skip(1).any(|a| !a.starts_with('-')) {
+        return;
+    }
+    let mut cpu = |name: &str, f: &mut dyn FnMut()| {
+        f();
+        let (w0, c0) = (std::time::Instant::now(), thread_cpu_ns());
+        let reps = 30;
+        for _ in 0..reps {
+            f();
+        }
+        let (w, c) = (
+            w0.elapsed().as_nanos() as f64,
+            (thread_cpu_ns() - c0) as f64,
+        );
+        println!(
+            "cpu-time {name}: {:.1} M node-sweeps per CPU-second ({:.1} M per wall-second, this thread had {:.0}% of a core)",
+            (reps * nodes) as f64 / c * 1e3,
+            (reps * nodes) as f64 / w * 1e3,
+            100.0 * c / w
+        );
+    };
+    {
+        let fs = cnn.fast_sweep();
+        cpu("reference/1t", &mut || {
+            black_box(sweep_range(&fs.sweep, &u, out.slice_mut()));
+        });
+    }
+    for level in Level::supported() {
+        cnn.plan_mut().set_level(level);
+        let fs = cnn.fast_sweep();
+        cpu(&format!("fast-{}/1t", level.name()), &mut || {
+            black_box(fs.run(&u, &mut out, &Serial));
+        });
+    }
+    cnn.plan_mut().set_level(detected);
+    println!(
+        "relaxation: {nodes} nodes, plan: {} runs, {} chunks, {} nonzeros per interior node, level {}",
+        cnn.plan().runs(),
+        cnn.plan().chunks(),
+        cnn.plan()
+            .nonzeros(cnn.templates().node_template[cnn.grid().node_index(32, 32, 16)] as usize),
+        detected.name()
+    );
+}
+
+/// CPU time of this thread (ns), from `/proc/thread-self/schedstat` (0
+/// where it is missing).
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
 }
 
 criterion_group!(benches, relaxation);

@@ -40,8 +40,10 @@
 
 use thiserror::Error;
 
+use crate::exec::ExecHandle;
 use crate::field::Field3;
 use crate::grid::Grid;
+use crate::kernel::fast::Plan;
 use crate::kernel::{self, Mask, Operator, TEMPLATE_LEN};
 use crate::lattice::Lattice;
 use crate::real::Real;
@@ -188,6 +190,12 @@ pub struct Cnn<T: Real> {
     pub(crate) omega: Option<f64>,
     /// Whether the next dynamic step starts the history afresh (BDF1).
     pub(crate) restart: bool,
+    /// The fast kernels' plan (runs, chunks, nonzero coefficients).
+    pub(crate) plan: Plan,
+    /// Whether f32 solves use the fast kernels (default) or the reference.
+    pub(crate) fast: bool,
+    /// Who runs the fast kernels' chunks.
+    pub(crate) exec: ExecHandle,
 }
 
 impl<T: Real> Cnn<T> {
@@ -246,6 +254,9 @@ impl<T: Real> Cnn<T> {
             steps: 0,
             omega: None,
             restart: true,
+            plan: Plan::new(&[], &[], &[0; crate::template::NEIGHBOURS], 0, |_, _| false),
+            fast: true,
+            exec: ExecHandle::default(),
             templates,
         };
         cnn.load_tables();
@@ -269,6 +280,22 @@ impl<T: Real> Cnn<T> {
         self.mass = self.templates.mass_kg.iter().map(|&m| T::of(m)).collect();
         self.coeffs = (f64::NAN, f64::NAN);
         self.omega = None;
+        let level = self.plan.level();
+        let ts = &self.templates;
+        self.plan = Plan::new(
+            &self.lattice.cells,
+            &self.tpl,
+            &self.lattice.offsets,
+            ts.elastic.len(),
+            |t, q| {
+                let (o, k) = (q / 9, q % 9);
+                ts.elastic[t][o][k] != 0.0
+                    || ts.viscous[t][o][k] != 0.0
+                    || (o == CENTER && k % 4 == 0 && ts.mass_kg[t] != 0.0)
+            },
+        );
+        // A rebuilt plan (new materials) keeps a pinned level.
+        self.plan.set_level(level);
     }
 
     /// Sets the effective template `K + cv C + cm M` (cv in 1/s, cm in
@@ -309,6 +336,43 @@ impl<T: Real> Cnn<T> {
             offsets: &self.lattice.offsets,
             cells: &self.lattice.cells,
         }
+    }
+
+    /// The fast kernels' plan of this network (its runs, chunks and
+    /// nonzero coefficients; see [`crate::kernel::fast`]).
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// The plan, mutably: e.g. to pin its SIMD level
+    /// ([`Plan::set_level`]) for a comparison.
+    pub fn plan_mut(&mut self) -> &mut Plan {
+        &mut self.plan
+    }
+
+    /// Makes f32 solves and steps use the fast kernels (`true`, the
+    /// default) or the reference kernels (`false`, the oracle; f64 always
+    /// uses the reference kernels).
+    pub fn set_fast(&mut self, fast: bool) {
+        self.fast = fast;
+    }
+
+    /// Whether f32 solves use the fast kernels.
+    pub fn is_fast(&self) -> bool {
+        self.fast
+    }
+
+    /// Sets who runs the fast kernels' chunks (default
+    /// [`crate::exec::Serial`]; the runtime's worker pool shares them
+    /// between threads). The results do not depend on it (fixed chunks,
+    /// reductions in chunk order). Clones of the network share it.
+    pub fn set_executor(&mut self, exec: ExecHandle) {
+        self.exec = exec;
+    }
+
+    /// Who runs the fast kernels' chunks.
+    pub fn executor(&self) -> &ExecHandle {
+        &self.exec
     }
 
     /// The grid the network was built from.

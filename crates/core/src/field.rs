@@ -124,3 +124,57 @@ impl<T> Field3<T> {
         }
     }
 }
+
+/// A [`Field3`] lent to several tasks that each write a *disjoint* range of
+/// its nodes (the fixed chunks of [`crate::kernel::fast::Plan`]). Crate
+/// internal: only the chunked kernels hand out ranges, one per chunk.
+pub(crate) struct FieldShare<'a, T> {
+    ptr: [*mut T; 3],
+    len: usize,
+    _life: std::marker::PhantomData<&'a mut Field3<T>>,
+}
+
+// SAFETY: a FieldShare is only a way to hand disjoint ranges of a field that
+// is mutably borrowed for 'a to tasks on other threads; `T: Send` values may
+// be written from any thread, and `range` requires disjointness.
+unsafe impl<T: Send> Send for FieldShare<'_, T> {}
+// SAFETY: as above; the shared reference only gives out disjoint ranges.
+unsafe impl<T: Send> Sync for FieldShare<'_, T> {}
+
+impl<'a, T> FieldShare<'a, T> {
+    /// Shares `f` for `'a`.
+    pub(crate) fn new(f: &'a mut Field3<T>) -> Self {
+        let len = f.c[0].len();
+        assert!(f.c[1].len() == len && f.c[2].len() == len, "ragged field");
+        let [x, y, z] = &mut f.c;
+        Self {
+            ptr: [x.as_mut_ptr(), y.as_mut_ptr(), z.as_mut_ptr()],
+            len,
+            _life: std::marker::PhantomData,
+        }
+    }
+
+    /// The nodes `lo..hi` as a range view.
+    ///
+    /// # Safety
+    /// No two live views may overlap: every caller must ask for ranges
+    /// disjoint from every other view in use at the same time.
+    ///
+    /// # Panics
+    /// If `lo > hi` or `hi` is beyond the field.
+    pub(crate) unsafe fn range(&self, lo: usize, hi: usize) -> FieldSliceMut<'a, T> {
+        assert!(
+            lo <= hi && hi <= self.len,
+            "range {lo}..{hi} of {}",
+            self.len
+        );
+        let n = hi - lo;
+        // SAFETY: lo..hi lies inside each component (checked above); the
+        // caller guarantees the range is not aliased by another view, and
+        // the field is mutably borrowed for 'a.
+        let c = self
+            .ptr
+            .map(|p| unsafe { std::slice::from_raw_parts_mut(p.add(lo), n) });
+        FieldSliceMut { c, base: lo }
+    }
+}

@@ -29,6 +29,7 @@
 //! ```
 
 pub mod cnn;
+pub mod exec;
 pub mod field;
 pub mod grid;
 pub mod haptics;

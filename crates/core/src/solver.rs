@@ -38,7 +38,13 @@
 // formulas do.
 #![allow(clippy::needless_range_loop)]
 
+use std::any::Any;
+
 use crate::cnn::Cnn;
+use crate::exec::Executor;
+use crate::field::Field3;
+use crate::kernel::fast::FastSweep;
+use crate::kernel::fast::Plan;
 use crate::kernel::{self, Operator};
 use crate::real::Real;
 use crate::template::TemplateKind;
@@ -163,14 +169,30 @@ impl<T: Real> Cnn<T> {
             offsets: &self.lattice.offsets,
             cells: &self.lattice.cells,
         };
-        for &p in &self.lattice.cells {
-            let p = p as usize;
-            let cu = kernel::apply_at(&vop, &self.state.ubar, p);
-            let m = self.mass[self.tpl[p] as usize];
-            for a in 0..3 {
-                self.bias.c[a][p] = self.force.c[a][p]
-                    + tcv * cu[a]
-                    + m * (tcm * self.state.ubar.c[a][p] + tcv * self.work.p.c[a][p]);
+        let fast = self.fast;
+        let done = fast
+            && step_bias_fast(
+                &vop,
+                &self.viscous,
+                &self.plan,
+                &self.mass,
+                &self.force,
+                &self.state.ubar,
+                &self.work.p,
+                (tcv, tcm),
+                &mut self.bias,
+                self.exec.get(),
+            );
+        if !done {
+            for &p in &self.lattice.cells {
+                let p = p as usize;
+                let cu = kernel::apply_at(&vop, &self.state.ubar, p);
+                let m = self.mass[self.tpl[p] as usize];
+                for a in 0..3 {
+                    self.bias.c[a][p] = self.force.c[a][p]
+                        + tcv * cu[a]
+                        + m * (tcm * self.state.ubar.c[a][p] + tcv * self.work.p.c[a][p]);
+                }
             }
         }
         // Shift the history: u_prev <- u_n, v_prev <- v_n; warm start from
@@ -229,6 +251,13 @@ impl<T: Real> Cnn<T> {
         }
     }
 
+    /// This network as `Cnn<f32>` when it is one and uses the fast kernels.
+    fn fast_f32(&mut self) -> Option<&mut Cnn<f32>> {
+        (self as &mut dyn Any)
+            .downcast_mut::<Cnn<f32>>()
+            .filter(|c| c.fast)
+    }
+
     /// Relaxes the network on the current bias and constraints.
     fn relax(&mut self, opts: &SolveOptions) -> SolveReport {
         match opts.method {
@@ -264,6 +293,9 @@ impl<T: Real> Cnn<T> {
     }
 
     fn relax_cg(&mut self, opts: &SolveOptions) -> SolveReport {
+        if let Some(c) = self.fast_f32() {
+            return c.relax_cg_fast(opts);
+        }
         let reference = self.reference_norm();
         let Self {
             work,
@@ -524,7 +556,10 @@ impl<T: Real> Cnn<T> {
     }
 
     fn relax_jacobi(&mut self, opts: &SolveOptions) -> SolveReport {
-        let reference = self.reference_norm();
+        let reference = match self.fast_f32() {
+            Some(c) => c.reference_norm_fast(),
+            None => self.reference_norm(),
+        };
         if reference <= flush_floor::<T>() {
             for &p in &self.lattice.cells {
                 let p = p as usize;
@@ -542,25 +577,28 @@ impl<T: Real> Cnn<T> {
             };
         }
         let omega = T::of(self.jacobi_omega());
-        let op = Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
-        let cells = &self.lattice.cells;
         let scale = self.scale;
         let mut rel;
         let mut it = 0;
         let mut saturated = 0;
         loop {
-            let rr = kernel::residual(
-                &op,
-                &self.fixed,
-                &self.bias,
-                &self.state.u,
-                &mut self.work.r,
-            );
+            let rr = if let Some(c) = self.fast_f32() {
+                c.residual_fast()
+            } else {
+                let op = Operator {
+                    table: &self.effective,
+                    tpl: &self.tpl,
+                    offsets: &self.lattice.offsets,
+                    cells: &self.lattice.cells,
+                };
+                kernel::residual(
+                    &op,
+                    &self.fixed,
+                    &self.bias,
+                    &self.state.u,
+                    &mut self.work.r,
+                )
+            };
             rel = if reference > 0.0 {
                 rr.sqrt() / reference
             } else {
@@ -570,17 +608,21 @@ impl<T: Real> Cnn<T> {
                 break;
             }
             it += 1;
-            kernel::precondition(
-                cells,
-                &self.tpl,
-                &self.block_inv,
-                &self.diag_inv,
-                &self.fixed,
-                &self.work.r,
-                &mut self.work.z,
-            );
+            if let Some(c) = self.fast_f32() {
+                c.precondition_fast();
+            } else {
+                kernel::precondition(
+                    &self.lattice.cells,
+                    &self.tpl,
+                    &self.block_inv,
+                    &self.diag_inv,
+                    &self.fixed,
+                    &self.work.r,
+                    &mut self.work.z,
+                );
+            }
             saturated = 0;
-            for &p in cells {
+            for &p in &self.lattice.cells {
                 let p = p as usize;
                 for a in 0..3 {
                     // y = sat(x): the output nonlinearity of eq. 2.
@@ -593,6 +635,259 @@ impl<T: Real> Cnn<T> {
                 }
             }
         }
+        SolveReport {
+            iterations: it,
+            relative_residual: rel,
+            converged: rel <= opts.tolerance,
+            saturated,
+        }
+    }
+}
+
+impl Cnn<f32> {
+    /// [`Cnn::static_sweep`] on the fast path: the same sweep with the
+    /// network's [`crate::kernel::fast::Plan`]; run it with
+    /// [`FastSweep::run`] on any [`crate::exec::Executor`].
+    pub fn fast_sweep(&mut self) -> FastSweep<'_> {
+        self.static_sweep();
+        let Self {
+            effective,
+            tpl,
+            lattice,
+            block_inv,
+            diag_inv,
+            fixed,
+            bias,
+            scale,
+            omega,
+            plan,
+            ..
+        } = self;
+        FastSweep {
+            sweep: kernel::Sweep {
+                op: Operator {
+                    table: effective,
+                    tpl,
+                    offsets: &lattice.offsets,
+                    cells: &lattice.cells,
+                },
+                block_inv,
+                diag_inv,
+                fixed,
+                bias,
+                omega: omega.expect("static_sweep sets omega") as f32,
+                scale: *scale,
+            },
+            plan,
+        }
+    }
+}
+
+/// The step's right-hand side on the fast path when `T` is f32; returns
+/// whether it ran (else the caller runs the reference loop).
+#[allow(clippy::too_many_arguments, clippy::ptr_arg)]
+fn step_bias_fast<T: Real>(
+    vop: &Operator<'_, T>,
+    vtable: &Vec<[T; crate::kernel::TEMPLATE_LEN]>,
+    plan: &Plan,
+    mass: &Vec<T>,
+    force: &Field3<T>,
+    ubar: &Field3<T>,
+    vbar: &Field3<T>,
+    (cv, cm): (T, T),
+    bias: &mut Field3<T>,
+    exec: &dyn Executor,
+) -> bool {
+    fn any<T: Real>(x: &Field3<T>) -> Option<&Field3<f32>> {
+        (x as &dyn Any).downcast_ref::<Field3<f32>>()
+    }
+    let (Some(force), Some(ubar), Some(vbar)) = (any(force), any(ubar), any(vbar)) else {
+        return false;
+    };
+    let Some(bias) = (bias as &mut dyn Any).downcast_mut::<Field3<f32>>() else {
+        return false;
+    };
+    let (Some(table), Some(mass)) = (
+        (vtable as &dyn Any).downcast_ref::<Vec<[f32; crate::kernel::TEMPLATE_LEN]>>(),
+        (mass as &dyn Any).downcast_ref::<Vec<f32>>(),
+    ) else {
+        return false;
+    };
+    let op = Operator {
+        table,
+        tpl: vop.tpl,
+        offsets: vop.offsets,
+        cells: vop.cells,
+    };
+    plan.step_bias(
+        &op,
+        mass,
+        force,
+        ubar,
+        vbar,
+        cv.to_f64x() as f32,
+        cm.to_f64x() as f32,
+        bias,
+        exec,
+    );
+    true
+}
+
+impl Cnn<f32> {
+    /// `r = b - K u` on the fast path; `||r||^2`.
+    fn residual_fast(&mut self) -> f64 {
+        let op = Operator {
+            table: &self.effective,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        self.plan.residual(
+            &op,
+            &self.fixed,
+            &self.bias,
+            &self.state.u,
+            &mut self.work.r,
+            self.exec.get(),
+        )
+    }
+
+    /// `z = D^-1 r` on the fast path.
+    fn precondition_fast(&mut self) {
+        self.plan.precondition(
+            &self.tpl,
+            &self.block_inv,
+            &self.diag_inv,
+            &self.fixed,
+            &self.work.r,
+            &mut self.work.z,
+            self.exec.get(),
+        );
+    }
+
+    /// [`Cnn::reference_norm`] on the fast path.
+    fn reference_norm_fast(&mut self) -> f64 {
+        let z = &mut self.work.z;
+        for &p in &self.lattice.cells {
+            let p = p as usize;
+            let m = self.fixed[p];
+            for a in 0..3 {
+                z.c[a][p] = if m & (1 << a) != 0 {
+                    self.state.u.c[a][p]
+                } else {
+                    0.0
+                };
+            }
+        }
+        let op = Operator {
+            table: &self.effective,
+            tpl: &self.tpl,
+            offsets: &self.lattice.offsets,
+            cells: &self.lattice.cells,
+        };
+        self.plan
+            .residual(
+                &op,
+                &self.fixed,
+                &self.bias,
+                &self.work.z,
+                &mut self.work.q,
+                self.exec.get(),
+            )
+            .sqrt()
+    }
+
+    /// Conjugate gradients on the fast kernels: the same iteration as the
+    /// reference path, with three chunked passes per iteration (`q = K p`
+    /// with `p . q`; the updates of `u`, `r`, `z` with `r . r` and `r . z`;
+    /// `p = z + beta p`), each shared between the executor's workers.
+    fn relax_cg_fast(&mut self, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm_fast();
+        let Self {
+            work,
+            state,
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
+            tpl,
+            effective,
+            lattice,
+            plan,
+            exec,
+            ..
+        } = self;
+        let exec = exec.get();
+        let op = Operator {
+            table: effective,
+            tpl,
+            offsets: &lattice.offsets,
+            cells: &lattice.cells,
+        };
+        let cells = &lattice.cells;
+        let u = &mut state.u;
+        let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+        if reference <= flush_floor::<f32>() || !reference.is_finite() {
+            for &p in cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    if fixed[p] & (1 << a) == 0 {
+                        u.c[a][p] = 0.0;
+                    }
+                }
+            }
+            return SolveReport {
+                iterations: 0,
+                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
+                converged: reference.is_finite(),
+                saturated: 0,
+            };
+        }
+        let mut rel = rr.sqrt() / reference;
+        let mut it = 0;
+        let mut restarts = 0;
+        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
+            restarts += 1;
+            plan.precondition(tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z, exec);
+            work.p.copy_from(&work.z);
+            let mut rz = plan.dot(&work.r, &work.z, exec);
+            let mut broke_down = false;
+            while it < opts.max_iterations {
+                it += 1;
+                let pq = plan.apply_dot(&op, fixed, &work.p, &mut work.q, exec);
+                if pq <= 0.0 || !pq.is_finite() {
+                    broke_down = true;
+                    break;
+                }
+                let alpha = rz / pq;
+                let (rr, rz_new) = plan.cg_update(
+                    tpl,
+                    block_inv,
+                    diag_inv,
+                    fixed,
+                    alpha as f32,
+                    &work.p,
+                    &work.q,
+                    u,
+                    &mut work.r,
+                    &mut work.z,
+                    exec,
+                );
+                rel = rr.sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() {
+                    break;
+                }
+                let beta = rz_new / rz;
+                rz = rz_new;
+                plan.xpby(&work.z, beta as f32, &mut work.p, exec);
+            }
+            let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+            rel = rr.sqrt() / reference;
+            if broke_down || !rel.is_finite() {
+                break;
+            }
+        }
+        let saturated = self.saturate();
         SolveReport {
             iterations: it,
             relative_residual: rel,

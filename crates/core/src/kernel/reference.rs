@@ -1,5 +1,6 @@
 //! The reference kernels: the straightforward loops over cells, neighbours
-//! and 3x3 blocks that every faster kernel is tested against.
+//! and 3x3 blocks that every faster kernel is tested against (the oracle of
+//! [`super::fast`]).
 //!
 //! A template table entry is 243 values: 27 neighbour blocks of 3x3, block
 //! `o` at `9 o`, row-major. All kernels touch only the listed cells; padding

@@ -1,0 +1,1259 @@
+//! The f32 fast path: the reference kernels' operations vectorised across
+//! the nodes of a run, dispatched to the machine's SIMD level at run time,
+//! and cut into fixed chunks that an [`Executor`] shares between workers.
+//!
+//! # Runs
+//!
+//! Cells are listed in increasing padded index (x fastest). A **run** is a
+//! maximal sequence of consecutive padded indices that are all cells with
+//! the same template id: in a box, the interior of each x-row is one run
+//! (62 cells in a 64-node row), and so is each row of a face. Inside a run
+//! the template's coefficients are the same for every node, and neighbour
+//! `o` of nodes `p .. p + W` is the contiguous range `p + off_o ..
+//! p + off_o + W` of each component array. So `W` nodes at once cost, per
+//! nonzero coefficient `T_t[9 o + 3 a + b]`, one broadcast of the
+//! coefficient, one (unaligned) vector load of `u_b` at the offset and one
+//! fused multiply-add into the accumulator of row `a`:
+//!
+//! ```text
+//! acc_a[p .. p+W] += T_t[9 o + 3 a + b] * u_b[p+off_o .. p+off_o+W]
+//! ```
+//!
+//! # Structural zeros
+//!
+//! A [`Plan`] lists, per template and per `(row a, column b)`, the
+//! neighbours whose coefficient is nonzero in any table the plan serves
+//! (for a [`crate::Cnn`]: elastic, viscous and the mass diagonal), and only
+//! those are visited. An interior hex template has 153 nonzero
+//! coefficients of 243 (face neighbours couple only like components,
+//! edge neighbours only within their plane), so the skip saves 37% of the
+//! multiply-adds. The coefficient itself is read from the table at run
+//! time, so a plan stays valid when the coefficients change (a new time
+//! step) as long as its zeros stay zero.
+//!
+//! # Blocks, tails and constraints
+//!
+//! A run is processed in groups of up to 4 vectors of `W` lanes (4 `W`
+//! nodes share each broadcast coefficient). The last group of a run is
+//! shifted back so that its last vector ends at the run's end: lanes
+//! computed twice write the same value twice, and are excluded from the
+//! reductions. Runs shorter than `W` use the reference per-cell code.
+//! Constraint masks are applied per lane with selects (the fixed rows of
+//! [`apply_masked`](Plan::apply_masked), the scalar diagonal of partly fixed
+//! cells in the sweep), so a contact patch inside a run stays on the vector
+//! path.
+//!
+//! # Dispatch
+//!
+//! The build targets baseline x86-64, so the vector code is compiled three
+//! times from one body: with `#[target_feature(enable = "avx512f,...")]`
+//! (W = 16, fused multiply-add), `"avx2,fma"` (W = 8) and for the baseline
+//! (SSE2, W = 4, multiply then add). [`Level::detect`] picks the best the
+//! CPU supports (`is_x86_feature_detected!`); a plan can be pinned to any
+//! supported level ([`Plan::set_level`]), which the tests use to check every
+//! level against the reference. Other architectures get the baseline body.
+//!
+//! # Chunks and determinism
+//!
+//! The runs are cut into at most [`MAX_CHUNKS`] chunks of about
+//! [`MIN_CHUNK_CELLS`] cells or more, at run boundaries, fixed when the plan
+//! is built. A whole-field call hands the chunks to an [`Executor`]; each
+//! chunk writes only its own (disjoint) node range and reduces its norms in
+//! a fixed order, and the chunk sums are added in chunk order, so the
+//! result does not depend on the number of workers.
+//!
+//! ```
+//! use hapticell_core::exec::Serial;
+//! use hapticell_core::field::Field3;
+//! use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
+//! let grid = Grid::new_box([0.0; 3], 0.01, [12, 6, 4], Material::liver()).unwrap();
+//! let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
+//! for n in cnn.cells_in(&Region::Box { min: [-1.0; 3], max: [1.0, 1.0, 0.0] }) {
+//!     cnn.fix(n, Components::ALL, [0.0; 3]);
+//! }
+//! let top = cnn.nearest_cell([0.06, 0.03, 0.04]).unwrap();
+//! cnn.set_force(top, [0.0, 0.0, -1.0]);
+//! let len = cnn.lattice().len();
+//! let (mut u, mut out) = (Field3::<f32>::zeros(len), Field3::<f32>::zeros(len));
+//! let fast = cnn.fast_sweep();
+//! let rr = fast.run(&u, &mut out, &Serial);
+//! // The same sweep by the reference kernel:
+//! let mut out_ref = Field3::<f32>::zeros(len);
+//! let rr_ref = hapticell_core::kernel::sweep_range(&fast.sweep, &u, out_ref.slice_mut());
+//! assert!((rr - rr_ref).abs() <= 1e-5 * rr_ref);
+//! std::mem::swap(&mut u, &mut out);
+//! ```
+
+// Component loops (`for a in 0..3`) index several arrays at once, as the
+// formulas do.
+#![allow(clippy::needless_range_loop)]
+
+use std::ops::Range;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use super::reference::{self, Mask, Operator, Sweep, TEMPLATE_LEN};
+use super::simd::{Fused, Madd, Split, V};
+use crate::exec::Executor;
+use crate::field::{Field3, FieldShare, FieldSliceMut};
+use crate::real::Real;
+use crate::template::NEIGHBOURS;
+
+/// Most chunks a plan cuts its cells into (the reductions keep one partial
+/// sum per chunk on the stack).
+pub const MAX_CHUNKS: usize = 256;
+
+/// Fewest cells in a chunk (but the last): small enough that two workers
+/// balance on a 50,000-node model, large enough that a chunk is tens of
+/// microseconds of work.
+pub const MIN_CHUNK_CELLS: usize = 1024;
+
+/// Vectors per group: nodes of one run computed together share each
+/// broadcast coefficient.
+const GROUP: usize = 4;
+
+/// A SIMD level of the fast kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Level {
+    /// The baseline build (SSE2 on x86-64): 4 lanes, multiply then add.
+    Baseline,
+    /// AVX2 with FMA: 8 lanes, fused multiply-add.
+    Avx2,
+    /// AVX-512F: 16 lanes, fused multiply-add.
+    Avx512,
+}
+
+impl Level {
+    /// Every level, lowest first.
+    pub const ALL: [Level; 3] = [Level::Baseline, Level::Avx2, Level::Avx512];
+
+    /// The best level this CPU supports.
+    pub fn detect() -> Self {
+        if Level::Avx512.is_supported() {
+            Level::Avx512
+        } else if Level::Avx2.is_supported() {
+            Level::Avx2
+        } else {
+            Level::Baseline
+        }
+    }
+
+    /// Whether this CPU can run the level.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Level::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => {
+                is_x86_feature_detected!("avx512f")
+                    && is_x86_feature_detected!("avx2")
+                    && is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The levels this CPU supports, lowest first.
+    pub fn supported() -> impl Iterator<Item = Level> {
+        Self::ALL.into_iter().filter(|l| l.is_supported())
+    }
+
+    /// Lanes (f32 values per vector).
+    pub fn lanes(self) -> usize {
+        match self {
+            Level::Baseline => 4,
+            Level::Avx2 => 8,
+            Level::Avx512 => 16,
+        }
+    }
+
+    /// A short name: `"baseline"`, `"avx2"`, `"avx512"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Baseline => "baseline",
+            Level::Avx2 => "avx2",
+            Level::Avx512 => "avx512",
+        }
+    }
+}
+
+/// Consecutive cells with one template.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Run {
+    start: u32,
+    len: u32,
+}
+
+/// A fixed slice of the runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Chunk {
+    runs: [u32; 2],
+    /// Padded nodes `first cell .. last cell + 1`.
+    nodes: [u32; 2],
+}
+
+/// A nonzero coefficient: neighbour offset (padded nodes) and index in the
+/// template's 243 values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Entry {
+    off: i32,
+    q: u32,
+}
+
+/// The precomputed structure of an operator for the fast kernels: the runs
+/// of its cells, their fixed chunks and each template's nonzero
+/// coefficients, plus the SIMD level to run at. Build it once per model
+/// (it depends on the cells, the template ids and the zero pattern of the
+/// tables, not on the constraints, the coefficient values or the state).
+#[derive(Debug, Clone)]
+pub struct Plan {
+    level: Level,
+    runs: Vec<Run>,
+    chunks: Vec<Chunk>,
+    /// Per template: start of each `(a, b)` group in `entries`, and the end.
+    starts: Vec<[u32; 10]>,
+    entries: Vec<Entry>,
+    cells: usize,
+    /// Smallest and largest padded cell index + 1 (0, 0 if no cell).
+    node_lo: usize,
+    node_hi: usize,
+    off_min: isize,
+    off_max: isize,
+}
+
+impl Plan {
+    /// Builds the plan of `cells` (strictly increasing padded indices) with
+    /// template ids `tpl` (per padded node, each `< templates`) and the
+    /// neighbour `offsets`; `nonzero(t, q)` says whether coefficient `q`
+    /// (`9 o + 3 a + b`) of template `t` may be nonzero. Runs at
+    /// [`Level::detect`].
+    ///
+    /// # Panics
+    /// If the cells are not strictly increasing, a cell is outside `tpl`,
+    /// or a cell's template id is `>= templates`.
+    pub fn new(
+        cells: &[u32],
+        tpl: &[u32],
+        offsets: &[isize; NEIGHBOURS],
+        templates: usize,
+        nonzero: impl Fn(usize, usize) -> bool,
+    ) -> Self {
+        assert!(
+            cells.windows(2).all(|w| w[0] < w[1]),
+            "plan: cells must be strictly increasing"
+        );
+        // Runs.
+        let mut runs: Vec<Run> = Vec::new();
+        for &p in cells {
+            let t = tpl[p as usize];
+            assert!(
+                (t as usize) < templates,
+                "plan: template id {t} of cell {p}"
+            );
+            match runs.last_mut() {
+                Some(r) if r.start + r.len == p && tpl[r.start as usize] == t => r.len += 1,
+                _ => runs.push(Run { start: p, len: 1 }),
+            }
+        }
+        // Chunks: at run boundaries, at least `target` cells each (but the
+        // last); runs longer than the target are split first.
+        let target = MIN_CHUNK_CELLS.max(cells.len().div_ceil(MAX_CHUNKS - 1));
+        let mut split = Vec::with_capacity(runs.len());
+        for r in runs {
+            let mut s = 0;
+            while s < r.len {
+                let len = (r.len - s).min(target as u32);
+                split.push(Run {
+                    start: r.start + s,
+                    len,
+                });
+                s += len;
+            }
+        }
+        let runs = split;
+        let mut chunks = Vec::new();
+        let (mut first, mut count) = (0usize, 0usize);
+        for (i, r) in runs.iter().enumerate() {
+            count += r.len as usize;
+            if count >= target || i + 1 == runs.len() {
+                let last = &runs[i];
+                chunks.push(Chunk {
+                    runs: [first as u32, i as u32 + 1],
+                    nodes: [runs[first].start, last.start + last.len],
+                });
+                first = i + 1;
+                count = 0;
+            }
+        }
+        debug_assert!(chunks.len() <= MAX_CHUNKS);
+        // Nonzero coefficients per template, grouped by (row, column).
+        let mut starts = Vec::with_capacity(templates);
+        let mut entries = Vec::new();
+        for t in 0..templates {
+            let mut s = [0u32; 10];
+            for ab in 0..9 {
+                s[ab] = entries.len() as u32;
+                for o in 0..NEIGHBOURS {
+                    let q = 9 * o + ab;
+                    if nonzero(t, q) {
+                        entries.push(Entry {
+                            off: offsets[o] as i32,
+                            q: q as u32,
+                        });
+                    }
+                }
+            }
+            s[9] = entries.len() as u32;
+            starts.push(s);
+        }
+        let (node_lo, node_hi) = match (cells.first(), cells.last()) {
+            (Some(&a), Some(&b)) => (a as usize, b as usize + 1),
+            _ => (0, 0),
+        };
+        Self {
+            level: Level::detect(),
+            runs,
+            chunks,
+            starts,
+            entries,
+            cells: cells.len(),
+            node_lo,
+            node_hi,
+            off_min: offsets.iter().copied().min().unwrap_or(0),
+            off_max: offsets.iter().copied().max().unwrap_or(0),
+        }
+    }
+
+    /// The plan of an operator: its cells, template ids and offsets, with
+    /// the zero pattern of its table and of `also` (other tables the same
+    /// plan will be used with, e.g. a viscous table; same length).
+    pub fn for_operator<T: Real>(op: &Operator<'_, T>, also: &[&[[T; TEMPLATE_LEN]]]) -> Self {
+        Self::new(op.cells, op.tpl, op.offsets, op.table.len(), |t, q| {
+            op.table[t][q] != T::zero() || also.iter().any(|tab| tab[t][q] != T::zero())
+        })
+    }
+
+    /// The SIMD level the kernels run at.
+    pub fn level(&self) -> Level {
+        self.level
+    }
+
+    /// Runs the kernels at `level` if this CPU supports it (tests, and
+    /// comparing levels); returns whether it was set.
+    pub fn set_level(&mut self, level: Level) -> bool {
+        let ok = level.is_supported();
+        if ok {
+            self.level = level;
+        }
+        ok
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.cells
+    }
+
+    /// Number of runs (after splitting runs longer than a chunk).
+    pub fn runs(&self) -> usize {
+        self.runs.len()
+    }
+
+    /// Number of chunks (the tasks of a whole-field call).
+    pub fn chunks(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// The padded node range chunk `i` writes (first cell .. last cell + 1).
+    pub fn chunk_nodes(&self, i: usize) -> Range<usize> {
+        let c = &self.chunks[i];
+        c.nodes[0] as usize..c.nodes[1] as usize
+    }
+
+    /// Nonzero coefficients visited per node of template `t`.
+    pub fn nonzeros(&self, t: usize) -> usize {
+        (self.starts[t][9] - self.starts[t][0]) as usize
+    }
+
+    /// Checks that fields of `len` nodes cover every neighbour of every
+    /// cell, so the unchecked loads of the vector path stay in bounds.
+    fn check_len(&self, len: usize) {
+        if self.cells == 0 {
+            return;
+        }
+        assert!(
+            self.node_lo as isize + self.off_min >= 0
+                && (self.node_hi - 1) as isize + self.off_max < len as isize,
+            "fast kernel: a field of {len} nodes does not cover the plan's cells and their neighbours"
+        );
+    }
+
+    /// The cells of chunk `i`, in order (for tests and drivers).
+    pub fn chunk_cells(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        let c = &self.chunks[i];
+        self.runs[c.runs[0] as usize..c.runs[1] as usize]
+            .iter()
+            .flat_map(|r| r.start as usize..(r.start + r.len) as usize)
+    }
+
+    fn chunk_runs(&self, i: usize) -> &[Run] {
+        let c = &self.chunks[i];
+        &self.runs[c.runs[0] as usize..c.runs[1] as usize]
+    }
+}
+
+// ---------------------------------------------------------------------
+// The vector engine: one body, three instantiations.
+
+/// What a kernel does with the operator rows of a vector of nodes.
+trait Epi {
+    /// Nodes `p .. p + W` of a run with template `t`; `kv[a]` holds row
+    /// `a` of `T x` for them. Lanes `< skip` were already done by an
+    /// earlier vector (write them again, do not count them in sums).
+    fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], skip: usize);
+    /// The reference computation at one cell (runs shorter than a vector).
+    fn scalar(&mut self, p: usize);
+}
+
+/// The operator rows of up to [`GROUP`] vectors of one run.
+///
+/// # Safety
+/// For every `pos[v] .. pos[v] + W` and every entry offset `off`, the
+/// values `x[b][pos[v] + off ..][..W]` must be readable.
+#[inline(always)]
+unsafe fn group<const W: usize, const B: usize, M: Madd, E: Epi>(
+    coef: &[f32; TEMPLATE_LEN],
+    ent: &[Entry],
+    st: &[u32; 10],
+    x: [*const f32; 3],
+    pos: [usize; B],
+    skip: [usize; B],
+    t: usize,
+    e: &mut E,
+) {
+    let mut kv = [[V::<W>::zero(); 3]; B];
+    for a in 0..3 {
+        // Two accumulator sets (even and odd entries): the multiply-adds
+        // of one row are a dependency chain, two chains hide the latency.
+        let mut acc = [V::<W>::zero(); B];
+        let mut acc2 = [V::<W>::zero(); B];
+        for b in 0..3 {
+            let base = x[b];
+            let ab = 3 * a + b;
+            let list = &ent[st[ab] as usize..st[ab + 1] as usize];
+            let pairs = list.chunks_exact(2);
+            let rest = pairs.remainder();
+            for pr in pairs {
+                let c0 = V::<W>::splat(coef[pr[0].q as usize]);
+                let c1 = V::<W>::splat(coef[pr[1].q as usize]);
+                let b0 = base.wrapping_offset(pr[0].off as isize);
+                let b1 = base.wrapping_offset(pr[1].off as isize);
+                for v in 0..B {
+                    // SAFETY: the caller guarantees these W values are
+                    // readable (cells of the run and their neighbours).
+                    let (n0, n1) =
+                        unsafe { (V::<W>::load(b0.add(pos[v])), V::<W>::load(b1.add(pos[v]))) };
+                    acc[v] = acc[v].madd::<M>(c0, n0);
+                    acc2[v] = acc2[v].madd::<M>(c1, n1);
+                }
+            }
+            for en in rest {
+                let c = V::<W>::splat(coef[en.q as usize]);
+                let bp = base.wrapping_offset(en.off as isize);
+                for v in 0..B {
+                    // SAFETY: as above.
+                    let n = unsafe { V::<W>::load(bp.add(pos[v])) };
+                    acc[v] = acc[v].madd::<M>(c, n);
+                }
+            }
+        }
+        for v in 0..B {
+            let mut k = acc[v];
+            for l in 0..W {
+                k.0[l] += acc2[v].0[l];
+            }
+            kv[v][a] = k;
+        }
+    }
+    for v in 0..B {
+        e.vector::<W>(t, pos[v], &kv[v], skip[v]);
+    }
+}
+
+/// Runs `e` over the cells of chunk `ci` with the operator `(table, tpl)`
+/// applied to `x`.
+///
+/// # Safety
+/// `x` must cover every cell of the plan and its neighbours
+/// ([`Plan::check_len`]).
+#[inline(always)]
+unsafe fn chunk_body<const W: usize, M: Madd, E: Epi>(
+    plan: &Plan,
+    table: &[[f32; TEMPLATE_LEN]],
+    tpl: &[u32],
+    x: &Field3<f32>,
+    ci: usize,
+    e: &mut E,
+) {
+    let xp = [x.c[0].as_ptr(), x.c[1].as_ptr(), x.c[2].as_ptr()];
+    for run in plan.chunk_runs(ci) {
+        let p0 = run.start as usize;
+        let end = p0 + run.len as usize;
+        if (run.len as usize) < W {
+            for p in p0..end {
+                e.scalar(p);
+            }
+            continue;
+        }
+        let t = tpl[p0] as usize;
+        let coef = &table[t];
+        let st = &plan.starts[t];
+        let ent = &plan.entries[..];
+        let mut s = p0;
+        while s + GROUP * W <= end {
+            let pos = std::array::from_fn(|v| s + v * W);
+            // SAFETY: every lane is a cell of this run; the caller
+            // guarantees the field covers cells and neighbours.
+            unsafe { group::<W, GROUP, M, E>(coef, ent, st, xp, pos, [0; GROUP], t, e) };
+            s += GROUP * W;
+        }
+        if s < end {
+            macro_rules! tail {
+                ($nb:literal) => {{
+                    let pos: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end - W));
+                    let skip: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end) - pos[v]);
+                    // SAFETY: as above: pos[v] >= p0 and pos[v] + W <= end.
+                    unsafe { group::<W, $nb, M, E>(coef, ent, st, xp, pos, skip, t, e) }
+                }};
+            }
+            match (end - s).div_ceil(W) {
+                1 => tail!(1),
+                2 => tail!(2),
+                3 => tail!(3),
+                _ => tail!(4),
+            }
+        }
+    }
+}
+
+/// Runs chunk `ci` at the plan's level.
+fn run_chunk<E: Epi>(
+    plan: &Plan,
+    table: &[[f32; TEMPLATE_LEN]],
+    tpl: &[u32],
+    x: &Field3<f32>,
+    ci: usize,
+    e: &mut E,
+) {
+    plan.check_len(x.len());
+    assert!(x.c[1].len() == x.len() && x.c[2].len() == x.len());
+    match plan.level {
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            unsafe fn go<E: Epi>(
+                plan: &Plan,
+                table: &[[f32; TEMPLATE_LEN]],
+                tpl: &[u32],
+                x: &Field3<f32>,
+                ci: usize,
+                e: &mut E,
+            ) {
+                // SAFETY: the field length was checked by the caller.
+                unsafe { chunk_body::<16, Fused, E>(plan, table, tpl, x, ci, e) }
+            }
+            // SAFETY: a plan only holds a supported level (set_level and
+            // detect check the CPU); the field length was checked above.
+            unsafe { go(plan, table, tpl, x, ci, e) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => {
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn go<E: Epi>(
+                plan: &Plan,
+                table: &[[f32; TEMPLATE_LEN]],
+                tpl: &[u32],
+                x: &Field3<f32>,
+                ci: usize,
+                e: &mut E,
+            ) {
+                // SAFETY: the field length was checked by the caller.
+                unsafe { chunk_body::<8, Fused, E>(plan, table, tpl, x, ci, e) }
+            }
+            // SAFETY: as above.
+            unsafe { go(plan, table, tpl, x, ci, e) }
+        }
+        _ => {
+            // SAFETY: the field length was checked above.
+            unsafe { chunk_body::<4, Split, E>(plan, table, tpl, x, ci, e) }
+        }
+    }
+}
+
+/// Runs `f` on every chunk through `exec` and sums its results in chunk
+/// order (deterministic whatever the executor).
+fn reduce(plan: &Plan, exec: &dyn Executor, f: &(dyn Fn(usize) -> f64 + Sync)) -> f64 {
+    let n = plan.chunks.len();
+    let parts = [const { AtomicU64::new(0) }; MAX_CHUNKS];
+    exec.for_each(n, &|i| parts[i].store(f(i).to_bits(), Ordering::Relaxed));
+    parts[..n]
+        .iter()
+        .map(|p| f64::from_bits(p.load(Ordering::Relaxed)))
+        .fold(0.0, |s, x| s + x)
+}
+
+/// As [`reduce`] with two sums.
+fn reduce2(
+    plan: &Plan,
+    exec: &dyn Executor,
+    f: &(dyn Fn(usize) -> (f64, f64) + Sync),
+) -> (f64, f64) {
+    let n = plan.chunks.len();
+    let p0 = [const { AtomicU64::new(0) }; MAX_CHUNKS];
+    let p1 = [const { AtomicU64::new(0) }; MAX_CHUNKS];
+    exec.for_each(n, &|i| {
+        let (a, b) = f(i);
+        p0[i].store(a.to_bits(), Ordering::Relaxed);
+        p1[i].store(b.to_bits(), Ordering::Relaxed);
+    });
+    let mut s = (0.0, 0.0);
+    for i in 0..n {
+        s.0 += f64::from_bits(p0[i].load(Ordering::Relaxed));
+        s.1 += f64::from_bits(p1[i].load(Ordering::Relaxed));
+    }
+    s
+}
+
+/// Sum over lanes `l >= skip` of `x_l^2 + y_l^2 + z_l^2`, in f64: per
+/// lane in vector registers, then a fixed pairwise tree over the lanes.
+#[inline(always)]
+fn sum_sq<const W: usize>(r: &[[f32; W]; 3], skip: usize) -> f64 {
+    let mut v = [0.0f64; W];
+    for l in 0..W {
+        let (x, y, z) = (r[0][l] as f64, r[1][l] as f64, r[2][l] as f64);
+        let s = x * x + y * y + z * z;
+        v[l] = if l >= skip { s } else { 0.0 };
+    }
+    tree_sum(v)
+}
+
+/// Sum over lanes `l >= skip` of `x_l . y_l`, in f64 (as [`sum_sq`]).
+#[inline(always)]
+fn sum_dot<const W: usize>(x: &[[f32; W]; 3], y: &[[f32; W]; 3], skip: usize) -> f64 {
+    let mut v = [0.0f64; W];
+    for l in 0..W {
+        let s = x[0][l] as f64 * y[0][l] as f64
+            + x[1][l] as f64 * y[1][l] as f64
+            + x[2][l] as f64 * y[2][l] as f64;
+        v[l] = if l >= skip { s } else { 0.0 };
+    }
+    tree_sum(v)
+}
+
+/// Pairwise sum of the lanes in a fixed order (`W` a power of two).
+#[inline(always)]
+fn tree_sum<const W: usize>(mut v: [f64; W]) -> f64 {
+    let mut w = W;
+    while w > 1 {
+        w /= 2;
+        for l in 0..w {
+            v[l] += v[l + w];
+        }
+    }
+    v[0]
+}
+
+#[inline(always)]
+fn lanes<const W: usize>(s: &[f32], p: usize) -> [f32; W] {
+    V::<W>::from_slice(&s[p..p + W]).0
+}
+
+/// Lane masks of the constraints at nodes `p .. p + W`: `free[a][l]` is
+/// all ones where component `a` of node `l` is free, zero where fixed;
+/// `none[l]` all ones where the node has no constraint. Bit masks (not
+/// branches), so the epilogues compile to vector ands and blends.
+#[inline(always)]
+fn masks<const W: usize>(fixed: &[Mask], p: usize) -> ([[u32; W]; 3], [u32; W]) {
+    let m = &fixed[p..p + W];
+    let mut free = [[0u32; W]; 3];
+    let mut none = [0u32; W];
+    for l in 0..W {
+        let ml = m[l] as u32;
+        for a in 0..3 {
+            free[a][l] = ((ml >> a) & 1).wrapping_sub(1);
+        }
+        none[l] = ((ml != 0) as u32).wrapping_sub(1);
+    }
+    (free, none)
+}
+
+/// `x` where `mask` is all ones, `+0.0` where it is zero.
+#[inline(always)]
+fn keep(x: f32, mask: u32) -> f32 {
+    f32::from_bits(x.to_bits() & mask)
+}
+
+/// `a` where `mask` is all ones, `b` where it is zero.
+#[inline(always)]
+fn pick(a: f32, b: f32, mask: u32) -> f32 {
+    f32::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
+}
+
+// ----- epilogues -------------------------------------------------------
+
+/// `out = A x`, zero at fixed components; optionally `sum x . out`.
+struct ApplyEpi<'a, 'b> {
+    op: &'a Operator<'a, f32>,
+    fixed: &'a [Mask],
+    x: &'a Field3<f32>,
+    out: FieldSliceMut<'b, f32>,
+    dot: f64,
+}
+
+impl Epi for ApplyEpi<'_, '_> {
+    #[inline(always)]
+    fn vector<const W: usize>(&mut self, _t: usize, p: usize, kv: &[V<W>; 3], skip: usize) {
+        let (free, _) = masks::<W>(self.fixed, p);
+        let q = p - self.out.base;
+        let mut o = [[0.0f32; W]; 3];
+        for a in 0..3 {
+            for l in 0..W {
+                o[a][l] = keep(kv[a].0[l], free[a][l]);
+            }
+            self.out.c[a][q..q + W].copy_from_slice(&o[a]);
+        }
+        let xs = [0, 1, 2].map(|a| lanes::<W>(&self.x.c[a], p));
+        self.dot += sum_dot(&xs, &o, skip);
+    }
+
+    fn scalar(&mut self, p: usize) {
+        let v = reference::apply_at(self.op, self.x, p);
+        let m = self.fixed[p];
+        let q = p - self.out.base;
+        for a in 0..3 {
+            let o = if m & (1 << a) != 0 { 0.0 } else { v[a] };
+            self.out.c[a][q] = o;
+            self.dot += self.x.c[a][p] as f64 * o as f64;
+        }
+    }
+}
+
+/// `r = b - A x`, zero at fixed components; `||r||^2`.
+struct ResidualEpi<'a, 'b> {
+    op: &'a Operator<'a, f32>,
+    fixed: &'a [Mask],
+    b: &'a Field3<f32>,
+    x: &'a Field3<f32>,
+    r: FieldSliceMut<'b, f32>,
+    rr: f64,
+}
+
+impl Epi for ResidualEpi<'_, '_> {
+    #[inline(always)]
+    fn vector<const W: usize>(&mut self, _t: usize, p: usize, kv: &[V<W>; 3], skip: usize) {
+        let (free, _) = masks::<W>(self.fixed, p);
+        let q = p - self.r.base;
+        let mut o = [[0.0f32; W]; 3];
+        for a in 0..3 {
+            let b = lanes::<W>(&self.b.c[a], p);
+            for l in 0..W {
+                o[a][l] = keep(b[l] - kv[a].0[l], free[a][l]);
+            }
+            self.r.c[a][q..q + W].copy_from_slice(&o[a]);
+        }
+        self.rr += sum_sq(&o, skip);
+    }
+
+    fn scalar(&mut self, p: usize) {
+        let v = reference::apply_at(self.op, self.x, p);
+        let m = self.fixed[p];
+        let q = p - self.r.base;
+        for a in 0..3 {
+            let ra = if m & (1 << a) != 0 {
+                0.0
+            } else {
+                self.b.c[a][p] - v[a]
+            };
+            self.r.c[a][q] = ra;
+            self.rr += ra as f64 * ra as f64;
+        }
+    }
+}
+
+/// The CNN sweep `out = sat(u + omega D^-1 (b - K u))`; `||r||^2`.
+struct SweepEpi<'a, 'b> {
+    s: &'a Sweep<'a, f32>,
+    u: &'a Field3<f32>,
+    out: FieldSliceMut<'b, f32>,
+    rr: f64,
+}
+
+impl Epi for SweepEpi<'_, '_> {
+    #[inline(always)]
+    fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], skip: usize) {
+        let s = self.s;
+        let (free, none) = masks::<W>(s.fixed, p);
+        let mut r = [[0.0f32; W]; 3];
+        for a in 0..3 {
+            let b = lanes::<W>(&s.bias.c[a], p);
+            for l in 0..W {
+                r[a][l] = keep(b[l] - kv[a].0[l], free[a][l]);
+            }
+        }
+        self.rr += sum_sq(&r, skip);
+        let bi = &s.block_inv[t];
+        let d = &s.diag_inv[t];
+        let q = p - self.out.base;
+        let (omega, scale) = (s.omega, s.scale);
+        for a in 0..3 {
+            let u = lanes::<W>(&self.u.c[a], p);
+            let mut o = [0.0f32; W];
+            for l in 0..W {
+                let full = bi[3 * a] * r[0][l] + bi[3 * a + 1] * r[1][l] + bi[3 * a + 2] * r[2][l];
+                let z = pick(full, d[a] * r[a][l], none[l]);
+                let x = u[l] + omega * z;
+                // `x.max(-scale).min(scale)` (a NaN becomes -scale), as
+                // compare-and-select so it maps to maxps / minps.
+                let y = if x > -scale { x } else { -scale };
+                o[l] = if y < scale { y } else { scale };
+            }
+            self.out.c[a][q..q + W].copy_from_slice(&o);
+        }
+    }
+
+    fn scalar(&mut self, p: usize) {
+        // The reference code of `sweep_range` at one cell.
+        let s = self.s;
+        let v = reference::apply_at(&s.op, self.u, p);
+        let m = s.fixed[p];
+        let t = s.op.tpl[p] as usize;
+        let mut r = [0.0f32; 3];
+        for a in 0..3 {
+            if m & (1 << a) == 0 {
+                r[a] = s.bias.c[a][p] - v[a];
+                self.rr += r[a] as f64 * r[a] as f64;
+            }
+        }
+        let z = if m == 0 {
+            let bi = &s.block_inv[t];
+            std::array::from_fn(|a| bi[3 * a] * r[0] + bi[3 * a + 1] * r[1] + bi[3 * a + 2] * r[2])
+        } else {
+            let d = &s.diag_inv[t];
+            [d[0] * r[0], d[1] * r[1], d[2] * r[2]]
+        };
+        let q = p - self.out.base;
+        for a in 0..3 {
+            let x = self.u.c[a][p] + s.omega * z[a];
+            self.out.c[a][q] = x.max(-s.scale).min(s.scale);
+        }
+    }
+}
+
+/// The right-hand side of a dynamic step:
+/// `bias = f + cv C ubar + m (cm ubar + cv vbar)`.
+struct StepBiasEpi<'a, 'b> {
+    op: &'a Operator<'a, f32>,
+    mass: &'a [f32],
+    force: &'a Field3<f32>,
+    ubar: &'a Field3<f32>,
+    vbar: &'a Field3<f32>,
+    cv: f32,
+    cm: f32,
+    out: FieldSliceMut<'b, f32>,
+}
+
+impl Epi for StepBiasEpi<'_, '_> {
+    #[inline(always)]
+    fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], _skip: usize) {
+        let m = self.mass[t];
+        let q = p - self.out.base;
+        for a in 0..3 {
+            let f = lanes::<W>(&self.force.c[a], p);
+            let ub = lanes::<W>(&self.ubar.c[a], p);
+            let vb = lanes::<W>(&self.vbar.c[a], p);
+            let mut o = [0.0f32; W];
+            for l in 0..W {
+                o[l] = f[l] + self.cv * kv[a].0[l] + m * (self.cm * ub[l] + self.cv * vb[l]);
+            }
+            self.out.c[a][q..q + W].copy_from_slice(&o);
+        }
+    }
+
+    fn scalar(&mut self, p: usize) {
+        let cu = reference::apply_at(self.op, self.ubar, p);
+        let m = self.mass[self.op.tpl[p] as usize];
+        let q = p - self.out.base;
+        for a in 0..3 {
+            self.out.c[a][q] = self.force.c[a][p]
+                + self.cv * cu[a]
+                + m * (self.cm * self.ubar.c[a][p] + self.cv * self.vbar.c[a][p]);
+        }
+    }
+}
+
+// ----- element-wise chunk kernels (memory bound; plain loops) -----------
+
+/// `sum x . y` over the runs of a chunk, 8 partial sums per run.
+fn dot_runs(runs: &[Run], x: &Field3<f32>, y: &Field3<f32>) -> f64 {
+    let mut s = 0.0;
+    for r in runs {
+        let (lo, hi) = (r.start as usize, (r.start + r.len) as usize);
+        let mut acc = [0.0f64; 8];
+        for a in 0..3 {
+            let (xs, ys) = (&x.c[a][lo..hi], &y.c[a][lo..hi]);
+            let (xc, yc) = (xs.chunks_exact(8), ys.chunks_exact(8));
+            let (xr, yr) = (xc.remainder(), yc.remainder());
+            for (xv, yv) in xc.zip(yc) {
+                for l in 0..8 {
+                    acc[l] += xv[l] as f64 * yv[l] as f64;
+                }
+            }
+            for (xv, yv) in xr.iter().zip(yr) {
+                acc[0] += *xv as f64 * *yv as f64;
+            }
+        }
+        s += acc.iter().sum::<f64>();
+    }
+    s
+}
+
+impl Plan {
+    /// The chunk kernel of [`Plan::sweep`]: chunk `i` of the sweep `s`
+    /// (whose `op.cells` are ignored: the plan's cells are swept), written
+    /// to `out`, which must cover [`Plan::chunk_nodes`]`(i)`. Returns
+    /// `||r||^2` over the chunk's cells.
+    ///
+    /// # Panics
+    /// If `out` does not cover the chunk, or `u` / the sweep's tables are
+    /// too short for the plan.
+    pub fn sweep_chunk(
+        &self,
+        s: &Sweep<'_, f32>,
+        i: usize,
+        u: &Field3<f32>,
+        out: FieldSliceMut<'_, f32>,
+    ) -> f64 {
+        let mut e = SweepEpi { s, u, out, rr: 0.0 };
+        run_chunk(self, s.op.table, s.op.tpl, u, i, &mut e);
+        e.rr
+    }
+
+    /// One synchronous CNN sweep over the plan's cells, as
+    /// [`reference::sweep_range`] (same arithmetic up to round-off: fused
+    /// multiply-adds, another summation order), the chunks run by `exec`.
+    /// `out` must be a whole field (padded lattice size). Returns
+    /// `||r||^2`, summed in chunk order.
+    pub fn sweep(
+        &self,
+        s: &Sweep<'_, f32>,
+        u: &Field3<f32>,
+        out: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) -> f64 {
+        let share = FieldShare::new(out);
+        reduce(self, exec, &|i| {
+            let r = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let o = unsafe { share.range(r.start, r.end) };
+            self.sweep_chunk(s, i, u, o)
+        })
+    }
+
+    /// `out = A x` on the plan's cells, zero at fixed components (as
+    /// [`reference::apply_masked`]).
+    pub fn apply_masked(
+        &self,
+        op: &Operator<'_, f32>,
+        fixed: &[Mask],
+        x: &Field3<f32>,
+        out: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) {
+        self.apply_dot(op, fixed, x, out, exec);
+    }
+
+    /// [`Plan::apply_masked`] and `sum x . out` in one pass (the
+    /// `p . A p` of conjugate gradients).
+    pub fn apply_dot(
+        &self,
+        op: &Operator<'_, f32>,
+        fixed: &[Mask],
+        x: &Field3<f32>,
+        out: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) -> f64 {
+        let share = FieldShare::new(out);
+        reduce(self, exec, &|i| {
+            let r = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let o = unsafe { share.range(r.start, r.end) };
+            let mut e = ApplyEpi {
+                op,
+                fixed,
+                x,
+                out: o,
+                dot: 0.0,
+            };
+            run_chunk(self, op.table, op.tpl, x, i, &mut e);
+            e.dot
+        })
+    }
+
+    /// `r = b - A x` on the plan's cells, zero at fixed components;
+    /// returns `||r||^2` (as [`reference::residual`]).
+    pub fn residual(
+        &self,
+        op: &Operator<'_, f32>,
+        fixed: &[Mask],
+        b: &Field3<f32>,
+        x: &Field3<f32>,
+        r: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) -> f64 {
+        let share = FieldShare::new(r);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let o = unsafe { share.range(nr.start, nr.end) };
+            let mut e = ResidualEpi {
+                op,
+                fixed,
+                b,
+                x,
+                r: o,
+                rr: 0.0,
+            };
+            run_chunk(self, op.table, op.tpl, x, i, &mut e);
+            e.rr
+        })
+    }
+
+    /// The right-hand side of a dynamic step on the plan's cells:
+    /// `out = force + cv (C ubar) + m_t (cm ubar + cv vbar)`, with `op` the
+    /// viscous operator `C` and `mass` the lumped mass per template (kg).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_bias(
+        &self,
+        op: &Operator<'_, f32>,
+        mass: &[f32],
+        force: &Field3<f32>,
+        ubar: &Field3<f32>,
+        vbar: &Field3<f32>,
+        cv: f32,
+        cm: f32,
+        out: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) {
+        let share = FieldShare::new(out);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let o = unsafe { share.range(nr.start, nr.end) };
+            let mut e = StepBiasEpi {
+                op,
+                mass,
+                force,
+                ubar,
+                vbar,
+                cv,
+                cm,
+                out: o,
+            };
+            run_chunk(self, op.table, op.tpl, ubar, i, &mut e);
+            0.0
+        });
+    }
+
+    /// `sum x . y` over the plan's cells, in f64 (as [`reference::dot`]),
+    /// summed per chunk then in chunk order.
+    pub fn dot(&self, x: &Field3<f32>, y: &Field3<f32>, exec: &dyn Executor) -> f64 {
+        self.check_len(x.len().min(y.len()));
+        reduce(self, exec, &|i| dot_runs(self.chunk_runs(i), x, y))
+    }
+
+    /// `z = D^-1 r` on the plan's cells (as [`reference::precondition`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn precondition(
+        &self,
+        tpl: &[u32],
+        block_inv: &[[f32; 9]],
+        diag_inv: &[[f32; 3]],
+        fixed: &[Mask],
+        r: &Field3<f32>,
+        z: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) {
+        let share = FieldShare::new(z);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let mut zo = unsafe { share.range(nr.start, nr.end) };
+            for run in self.chunk_runs(i) {
+                let p0 = run.start as usize;
+                let t = tpl[p0] as usize;
+                precondition_run(
+                    p0..p0 + run.len as usize,
+                    &block_inv[t],
+                    &diag_inv[t],
+                    fixed,
+                    r,
+                    &mut zo,
+                );
+            }
+            0.0
+        });
+    }
+
+    /// The fused update of a conjugate-gradient iteration: `u += alpha p`,
+    /// `r -= alpha q`, `z = D^-1 r`; returns `(r . r, r . z)`. Equal to
+    /// [`reference::axpy`] twice, [`reference::dot`], then
+    /// [`reference::precondition`] and [`reference::dot`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn cg_update(
+        &self,
+        tpl: &[u32],
+        block_inv: &[[f32; 9]],
+        diag_inv: &[[f32; 3]],
+        fixed: &[Mask],
+        alpha: f32,
+        p: &Field3<f32>,
+        q: &Field3<f32>,
+        u: &mut Field3<f32>,
+        r: &mut Field3<f32>,
+        z: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) -> (f64, f64) {
+        let (us, rs, zs) = (FieldShare::new(u), FieldShare::new(r), FieldShare::new(z));
+        reduce2(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let (uo, ro, mut zo) = unsafe {
+                (
+                    us.range(nr.start, nr.end),
+                    rs.range(nr.start, nr.end),
+                    zs.range(nr.start, nr.end),
+                )
+            };
+            let base = nr.start;
+            let (mut rr, mut rz) = (0.0f64, 0.0f64);
+            for run in self.chunk_runs(i) {
+                let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
+                let (ql, qh) = (lo - base, hi - base);
+                for a in 0..3 {
+                    for (uv, pv) in uo.c[a][ql..qh].iter_mut().zip(&p.c[a][lo..hi]) {
+                        *uv += alpha * *pv;
+                    }
+                    for (rv, qv) in ro.c[a][ql..qh].iter_mut().zip(&q.c[a][lo..hi]) {
+                        *rv -= alpha * *qv;
+                    }
+                }
+                let t = tpl[lo] as usize;
+                precondition_view(lo..hi, &block_inv[t], &diag_inv[t], fixed, &ro, &mut zo);
+                let mut acc = [0.0f64; 8];
+                let mut acz = [0.0f64; 8];
+                for a in 0..3 {
+                    let rs = &ro.c[a][ql..qh];
+                    let zs = &zo.c[a][ql..qh];
+                    for (k, (rv, zv)) in rs.iter().zip(zs).enumerate() {
+                        let (rv, zv) = (*rv as f64, *zv as f64);
+                        acc[k % 8] += rv * rv;
+                        acz[k % 8] += rv * zv;
+                    }
+                }
+                rr += acc.iter().sum::<f64>();
+                rz += acz.iter().sum::<f64>();
+            }
+            (rr, rz)
+        })
+    }
+
+    /// `p = z + beta p` on the plan's cells (as [`reference::xpby`]).
+    pub fn xpby(&self, z: &Field3<f32>, beta: f32, p: &mut Field3<f32>, exec: &dyn Executor) {
+        let share = FieldShare::new(p);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let po = unsafe { share.range(nr.start, nr.end) };
+            for run in self.chunk_runs(i) {
+                let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
+                for a in 0..3 {
+                    let ps = &mut po.c[a][lo - nr.start..hi - nr.start];
+                    for (pv, zv) in ps.iter_mut().zip(&z.c[a][lo..hi]) {
+                        *pv = *zv + beta * *pv;
+                    }
+                }
+            }
+            0.0
+        });
+    }
+}
+
+/// `z = D^-1 r` on one run (one template), reading `r` from a whole field.
+fn precondition_run(
+    nodes: Range<usize>,
+    bi: &[f32; 9],
+    d: &[f32; 3],
+    fixed: &[Mask],
+    r: &Field3<f32>,
+    z: &mut FieldSliceMut<'_, f32>,
+) {
+    let base = z.base;
+    for p in nodes {
+        let rv = [r.c[0][p], r.c[1][p], r.c[2][p]];
+        let zv = precondition_one(fixed[p], bi, d, rv);
+        for a in 0..3 {
+            z.c[a][p - base] = zv[a];
+        }
+    }
+}
+
+/// `z = D^-1 r` on one run, reading `r` from a range view.
+fn precondition_view(
+    nodes: Range<usize>,
+    bi: &[f32; 9],
+    d: &[f32; 3],
+    fixed: &[Mask],
+    r: &FieldSliceMut<'_, f32>,
+    z: &mut FieldSliceMut<'_, f32>,
+) {
+    let base = z.base;
+    debug_assert_eq!(base, r.base);
+    for p in nodes {
+        let q = p - base;
+        let rv = [r.c[0][q], r.c[1][q], r.c[2][q]];
+        let zv = precondition_one(fixed[p], bi, d, rv);
+        for a in 0..3 {
+            z.c[a][q] = zv[a];
+        }
+    }
+}
+
+/// The cell update of [`reference::precondition`] at one cell.
+#[inline(always)]
+fn precondition_one(m: Mask, bi: &[f32; 9], d: &[f32; 3], rv: [f32; 3]) -> [f32; 3] {
+    if m == 0 {
+        std::array::from_fn(|a| bi[3 * a] * rv[0] + bi[3 * a + 1] * rv[1] + bi[3 * a + 2] * rv[2])
+    } else {
+        std::array::from_fn(|a| if m & (1 << a) != 0 { 0.0 } else { d[a] * rv[a] })
+    }
+}
+
+/// A CNN sweep with its plan, from [`crate::Cnn::fast_sweep`]: the static
+/// sweep of the network (current forces and constraints) on the fast path.
+#[derive(Clone, Copy)]
+pub struct FastSweep<'a> {
+    /// The sweep (as [`crate::Cnn::static_sweep`] gives it: the reference
+    /// kernel takes it too).
+    pub sweep: Sweep<'a, f32>,
+    /// The network's plan.
+    pub plan: &'a Plan,
+}
+
+impl FastSweep<'_> {
+    /// One sweep from `u` into `out` (whole fields of the padded lattice
+    /// size, prescribed values in both), the chunks run by `exec`; returns
+    /// `||r||^2` of `u`.
+    pub fn run(&self, u: &Field3<f32>, out: &mut Field3<f32>, exec: &dyn Executor) -> f64 {
+        self.plan.sweep(&self.sweep, u, out, exec)
+    }
+}
