@@ -1,18 +1,36 @@
 //! The adapter from `hapticell_core`'s haptic scene (collision, contact,
 //! the CNN step and the force pipeline of one tick) to the runtime's
 //! [`Simulation`].
+//!
+//! # Threads
+//!
+//! [`SceneSim::with_threads`] gives the scene's network a persistent
+//! [`Pool`] of `threads` (the haptic thread included): the f32 fast kernels
+//! of every solve and step inside the tick share their fixed chunks between
+//! the threads, with bit-identical results whatever the count (so a
+//! recording replays with any thread count). The default, [`SceneSim::new`],
+//! is one thread: the tick runs on the haptic thread alone, as before.
+//! With two threads the worker spins between the kernels of a tick and for
+//! [`Pool::spin`] after the last one, then parks; the adapter wakes it at
+//! the start of each tick, so at 1 kHz it mostly spins: it costs a second
+//! core.
+
+use std::sync::Arc;
 
 use hapticell_core::Real;
+use hapticell_core::exec::ExecHandle;
 use hapticell_core::haptics::{self, HapticScene};
 
 use crate::device::{DeviceInput, DeviceSpec};
 use crate::sim::{SimOutput, Simulation};
+use crate::workers::{Pool, PoolError};
 
 /// A [`HapticScene`] as the runtime's simulation.
 #[derive(Debug, Clone)]
 pub struct SceneSim<T: Real> {
     scene: HapticScene<T>,
     label: String,
+    pool: Option<Arc<Pool>>,
 }
 
 impl<T: Real> SceneSim<T> {
@@ -21,7 +39,39 @@ impl<T: Real> SceneSim<T> {
         Self {
             scene,
             label: label.into(),
+            pool: None,
         }
+    }
+
+    /// Wraps a scene whose solves share `threads` threads (the haptic
+    /// thread and `threads - 1` persistent workers, see the module docs);
+    /// `threads = 1` is [`SceneSim::new`].
+    pub fn with_threads(
+        scene: HapticScene<T>,
+        label: impl Into<String>,
+        threads: usize,
+    ) -> Result<Self, PoolError> {
+        let mut s = Self::new(scene, label);
+        s.set_threads(threads)?;
+        Ok(s)
+    }
+
+    /// Changes the number of threads of the scene's solves (between runs).
+    pub fn set_threads(&mut self, threads: usize) -> Result<(), PoolError> {
+        if threads == 1 {
+            self.pool = None;
+            self.scene.cnn_mut().set_executor(ExecHandle::serial());
+            return Ok(());
+        }
+        let pool = Arc::new(Pool::new(threads)?);
+        self.scene.cnn_mut().set_executor(ExecHandle(pool.clone()));
+        self.pool = Some(pool);
+        Ok(())
+    }
+
+    /// Threads the scene's solves share (1: the haptic thread alone).
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or(1, |p| p.threads())
     }
 
     /// The scene.
@@ -37,6 +87,9 @@ impl<T: Real> SceneSim<T> {
 
 impl<T: Real> Simulation for SceneSim<T> {
     fn tick(&mut self, input: &DeviceInput, dt_s: f64) -> SimOutput {
+        if let Some(p) = &self.pool {
+            p.wake();
+        }
         let o = self.scene.tick(input.position_m, dt_s);
         SimOutput {
             force_n: o.force_n,
