@@ -161,7 +161,7 @@ fn relaxation(c: &mut Criterion) {
     if std::env::args().skip(1).any(|a| !a.starts_with('-')) {
         return;
     }
-    let mut cpu = |name: &str, f: &mut dyn FnMut()| {
+    let cpu = |name: &str, f: &mut dyn FnMut()| {
         f();
         let (w0, c0) = (std::time::Instant::now(), thread_cpu_ns());
         let reps = 30;

@@ -464,7 +464,7 @@ fn cnn_fast_sweep_matches_reference_every_level() {
             level.name()
         );
         assert!(
-            field_err(&fs.sweep.op.cells.to_vec(), &f, &r) < 1e-6,
+            field_err(fs.sweep.op.cells, &f, &r) < 1e-6,
             "{}",
             level.name()
         );

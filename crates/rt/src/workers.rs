@@ -197,7 +197,7 @@ fn worker(sh: Arc<Shared>) {
         while s >> 32 == seen && !sh.stop.load(Ordering::Relaxed) {
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 {
+            if spins.is_multiple_of(64) {
                 let spin = Duration::from_nanos(sh.spin_ns.load(Ordering::Relaxed));
                 if t0.elapsed() > spin {
                     let g = sh.lock.lock().unwrap_or_else(|e| e.into_inner());
@@ -331,6 +331,9 @@ impl Drop for Pool {
 
 #[cfg(test)]
 mod tests {
+    // (This file is also compiled into core's relaxation bench, where the
+    // tests are dropped and the import is unused.)
+    #[allow(unused_imports)]
     use super::*;
 
     #[test]

@@ -421,6 +421,7 @@ trait Epi {
 /// For every `pos[v] .. pos[v] + W` and every entry offset `off`, the
 /// values `x[b][pos[v] + off ..][..W]` must be readable.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn group<const W: usize, const B: usize, M: Madd, E: Epi>(
     coef: &[f32; TEMPLATE_LEN],
     ent: &[Entry],

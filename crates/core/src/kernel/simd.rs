@@ -4,6 +4,9 @@
 //! matching `#[target_feature]` (see [`super::fast`]; the generated code is
 //! checked with `objdump`, see `docs/architecture.md`, "Kernels").
 
+// Lane loops index several arrays at once.
+#![allow(clippy::needless_range_loop)]
+
 /// How `acc + a b` is computed: fused (one rounding, needs FMA hardware) or
 /// as a multiply and an add (the baseline build, where `mul_add` would
 /// call the slow software `fmaf`).
