@@ -184,11 +184,23 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
         ));
     }
     let input_volume_m3 = r.f64("input volume")?;
+    if !(input_volume_m3.is_finite() && input_volume_m3 >= 0.0) {
+        // Found by the `model_file` fuzz target: a NaN volume was accepted.
+        return Err(MeshError::ModelFile(format!(
+            "input volume {input_volume_m3} m^3 is not a finite non-negative number"
+        )));
+    }
     let islands = IslandReport {
         islands: r.u64("island report")? as usize,
         island_cubes: r.u64("island report")? as usize,
         dropped: r.u8("island report")? != 0,
     };
+    if islands.islands > n || islands.island_cubes > n {
+        return Err(MeshError::ModelFile(format!(
+            "island report ({} islands, {} cubes) does not fit a grid of {n} cubes",
+            islands.islands, islands.island_cubes
+        )));
+    }
     r.room(n as u64, 2, "cubes")?;
     let bits = r.take(n.div_ceil(8), "the mask")?;
     let active: Vec<bool> = (0..n).map(|i| bits[i / 8] >> (i % 8) & 1 == 1).collect();
@@ -235,6 +247,11 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
             let mut local = Vec::with_capacity(nv);
             for _ in 0..nv {
                 local.push([r.f64("local")?, r.f64("local")?, r.f64("local")?]);
+            }
+            if !rest.iter().chain(&local).flatten().all(|x| x.is_finite()) {
+                return Err(MeshError::ModelFile(
+                    "embedded surface has a coordinate that is not a finite number".into(),
+                ));
             }
             Some(SurfaceEmbedding::from_parts(rest, tris, cube, local))
         }
