@@ -522,16 +522,30 @@ impl<T: Real> Cnn<T> {
         }
         let mut lambda = 1.0;
         for _ in 0..30 {
-            kernel::apply_masked(&op, &self.fixed, &work.p, &mut work.q);
-            kernel::precondition(
-                cells,
-                &self.tpl,
+            if !apply_precondition_fast(
+                self.fast,
+                &op,
+                &self.effective,
+                &self.plan,
+                &self.fixed,
                 &self.block_inv,
                 &self.diag_inv,
-                &self.fixed,
-                &work.q,
+                &work.p,
+                &mut work.q,
                 &mut work.z,
-            );
+                self.exec.get(),
+            ) {
+                kernel::apply_masked(&op, &self.fixed, &work.p, &mut work.q);
+                kernel::precondition(
+                    cells,
+                    &self.tpl,
+                    &self.block_inv,
+                    &self.diag_inv,
+                    &self.fixed,
+                    &work.q,
+                    &mut work.z,
+                );
+            }
             let num = kernel::dot(cells, &work.p, &work.q);
             let den = kernel::dot(cells, &work.z, &work.q);
             let norm = kernel::dot(cells, &work.z, &work.z).sqrt();
@@ -681,6 +695,50 @@ impl Cnn<f32> {
             plan,
         }
     }
+}
+
+/// `q = K p` and `z = D^-1 q` on the fast path when `fast` and `T` is f32;
+/// returns whether it ran.
+#[allow(clippy::too_many_arguments, clippy::ptr_arg)]
+fn apply_precondition_fast<T: Real>(
+    fast: bool,
+    op: &Operator<'_, T>,
+    effective: &Vec<[T; crate::kernel::TEMPLATE_LEN]>,
+    plan: &Plan,
+    fixed: &[kernel::Mask],
+    block_inv: &Vec<[T; 9]>,
+    diag_inv: &Vec<[T; 3]>,
+    p: &Field3<T>,
+    q: &mut Field3<T>,
+    z: &mut Field3<T>,
+    exec: &dyn Executor,
+) -> bool {
+    if !fast {
+        return false;
+    }
+    let (Some(p), Some(q), Some(z)) = (
+        (p as &dyn Any).downcast_ref::<Field3<f32>>(),
+        (q as &mut dyn Any).downcast_mut::<Field3<f32>>(),
+        (z as &mut dyn Any).downcast_mut::<Field3<f32>>(),
+    ) else {
+        return false;
+    };
+    let (Some(table), Some(bi), Some(di)) = (
+        (effective as &dyn Any).downcast_ref::<Vec<[f32; crate::kernel::TEMPLATE_LEN]>>(),
+        (block_inv as &dyn Any).downcast_ref::<Vec<[f32; 9]>>(),
+        (diag_inv as &dyn Any).downcast_ref::<Vec<[f32; 3]>>(),
+    ) else {
+        return false;
+    };
+    let fop = Operator {
+        table,
+        tpl: op.tpl,
+        offsets: op.offsets,
+        cells: op.cells,
+    };
+    plan.apply_masked(&fop, fixed, p, q, exec);
+    plan.precondition(op.tpl, bi, di, fixed, q, z, exec);
+    true
 }
 
 /// The step's right-hand side on the fast path when `T` is f32; returns

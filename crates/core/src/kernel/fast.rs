@@ -91,7 +91,7 @@
 use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use super::reference::{self, Mask, Operator, Sweep, TEMPLATE_LEN};
+use super::reference::{Mask, Operator, Sweep, TEMPLATE_LEN};
 use super::simd::{Fused, Madd, Split, V};
 use crate::exec::Executor;
 use crate::field::{Field3, FieldShare, FieldSliceMut};
@@ -700,6 +700,32 @@ fn pick(a: f32, b: f32, mask: u32) -> f32 {
     f32::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
 }
 
+/// `(A x)_p` at one cell (runs shorter than a vector): the reference
+/// formula, vectorised over the 9 entries of each neighbour block (one
+/// contiguous load of the block, the neighbour's `(x, y, z)` repeated three
+/// times), the three row sums taken at the end. Same value as
+/// [`reference::apply_at`](super::reference::apply_at) up to round-off.
+#[inline(always)]
+fn apply_cell(op: &Operator<'_, f32>, x: &Field3<f32>, p: usize) -> [f32; 3] {
+    let t = &op.table[op.tpl[p] as usize];
+    let (xs, ys, zs) = (&x.c[0], &x.c[1], &x.c[2]);
+    let mut acc = [0.0f32; 9];
+    for (o, &off) in op.offsets.iter().enumerate() {
+        let j = (p as isize + off) as usize;
+        let (a, b, c) = (xs[j], ys[j], zs[j]);
+        let u = [a, b, c, a, b, c, a, b, c];
+        let blk: &[f32; 9] = t[9 * o..9 * o + 9].try_into().expect("9 values");
+        for k in 0..9 {
+            acc[k] += blk[k] * u[k];
+        }
+    }
+    [
+        acc[0] + acc[1] + acc[2],
+        acc[3] + acc[4] + acc[5],
+        acc[6] + acc[7] + acc[8],
+    ]
+}
+
 // ----- epilogues -------------------------------------------------------
 
 /// `out = A x`, zero at fixed components; optionally `sum x . out`.
@@ -727,8 +753,9 @@ impl Epi for ApplyEpi<'_, '_> {
         self.dot += sum_dot(&xs, &o, skip);
     }
 
+    #[inline(always)]
     fn scalar(&mut self, p: usize) {
-        let v = reference::apply_at(self.op, self.x, p);
+        let v = apply_cell(self.op, self.x, p);
         let m = self.fixed[p];
         let q = p - self.out.base;
         for a in 0..3 {
@@ -765,8 +792,9 @@ impl Epi for ResidualEpi<'_, '_> {
         self.rr += sum_sq(&o, skip);
     }
 
+    #[inline(always)]
     fn scalar(&mut self, p: usize) {
-        let v = reference::apply_at(self.op, self.x, p);
+        let v = apply_cell(self.op, self.x, p);
         let m = self.fixed[p];
         let q = p - self.r.base;
         for a in 0..3 {
@@ -822,10 +850,11 @@ impl Epi for SweepEpi<'_, '_> {
         }
     }
 
+    #[inline(always)]
     fn scalar(&mut self, p: usize) {
         // The reference code of `sweep_range` at one cell.
         let s = self.s;
-        let v = reference::apply_at(&s.op, self.u, p);
+        let v = apply_cell(&s.op, self.u, p);
         let m = s.fixed[p];
         let t = s.op.tpl[p] as usize;
         let mut r = [0.0f32; 3];
@@ -880,8 +909,9 @@ impl Epi for StepBiasEpi<'_, '_> {
         }
     }
 
+    #[inline(always)]
     fn scalar(&mut self, p: usize) {
-        let cu = reference::apply_at(self.op, self.ubar, p);
+        let cu = apply_cell(self.op, self.ubar, p);
         let m = self.mass[self.op.tpl[p] as usize];
         let q = p - self.out.base;
         for a in 0..3 {
@@ -940,7 +970,7 @@ impl Plan {
     }
 
     /// One synchronous CNN sweep over the plan's cells, as
-    /// [`reference::sweep_range`] (same arithmetic up to round-off: fused
+    /// [`reference::sweep_range`](super::reference::sweep_range) (same arithmetic up to round-off: fused
     /// multiply-adds, another summation order), the chunks run by `exec`.
     /// `out` must be a whole field (padded lattice size). Returns
     /// `||r||^2`, summed in chunk order.
@@ -961,7 +991,7 @@ impl Plan {
     }
 
     /// `out = A x` on the plan's cells, zero at fixed components (as
-    /// [`reference::apply_masked`]).
+    /// [`reference::apply_masked`](super::reference::apply_masked)).
     pub fn apply_masked(
         &self,
         op: &Operator<'_, f32>,
@@ -1001,7 +1031,7 @@ impl Plan {
     }
 
     /// `r = b - A x` on the plan's cells, zero at fixed components;
-    /// returns `||r||^2` (as [`reference::residual`]).
+    /// returns `||r||^2` (as [`reference::residual`](super::reference::residual)).
     pub fn residual(
         &self,
         op: &Operator<'_, f32>,
@@ -1065,14 +1095,14 @@ impl Plan {
         });
     }
 
-    /// `sum x . y` over the plan's cells, in f64 (as [`reference::dot`]),
+    /// `sum x . y` over the plan's cells, in f64 (as [`reference::dot`](super::reference::dot)),
     /// summed per chunk then in chunk order.
     pub fn dot(&self, x: &Field3<f32>, y: &Field3<f32>, exec: &dyn Executor) -> f64 {
         self.check_len(x.len().min(y.len()));
         reduce(self, exec, &|i| dot_runs(self.chunk_runs(i), x, y))
     }
 
-    /// `z = D^-1 r` on the plan's cells (as [`reference::precondition`]).
+    /// `z = D^-1 r` on the plan's cells (as [`reference::precondition`](super::reference::precondition)).
     #[allow(clippy::too_many_arguments)]
     pub fn precondition(
         &self,
@@ -1107,8 +1137,8 @@ impl Plan {
 
     /// The fused update of a conjugate-gradient iteration: `u += alpha p`,
     /// `r -= alpha q`, `z = D^-1 r`; returns `(r . r, r . z)`. Equal to
-    /// [`reference::axpy`] twice, [`reference::dot`], then
-    /// [`reference::precondition`] and [`reference::dot`].
+    /// [`reference::axpy`](super::reference::axpy) twice, [`reference::dot`](super::reference::dot), then
+    /// [`reference::precondition`](super::reference::precondition) and [`reference::dot`](super::reference::dot).
     #[allow(clippy::too_many_arguments)]
     pub fn cg_update(
         &self,
@@ -1168,7 +1198,7 @@ impl Plan {
         })
     }
 
-    /// `p = z + beta p` on the plan's cells (as [`reference::xpby`]).
+    /// `p = z + beta p` on the plan's cells (as [`reference::xpby`](super::reference::xpby)).
     pub fn xpby(&self, z: &Field3<f32>, beta: f32, p: &mut Field3<f32>, exec: &dyn Executor) {
         let share = FieldShare::new(p);
         reduce(self, exec, &|i| {
@@ -1229,7 +1259,7 @@ fn precondition_view(
     }
 }
 
-/// The cell update of [`reference::precondition`] at one cell.
+/// The cell update of [`reference::precondition`](super::reference::precondition) at one cell.
 #[inline(always)]
 fn precondition_one(m: Mask, bi: &[f32; 9], d: &[f32; 3], rv: [f32; 3]) -> [f32; 3] {
     if m == 0 {
