@@ -708,16 +708,15 @@ impl<T: Real> Cnn<T> {
     pub(crate) fn saturate(&mut self) -> usize {
         let s = self.scale;
         let mut n = 0;
-        for &p in &self.lattice.cells {
-            let p = p as usize;
+        // Over the plan's runs: contiguous slices of exactly the cells.
+        for r in self.plan.node_runs() {
             for a in 0..3 {
-                let x = self.state.u.c[a][p];
-                if x > s {
-                    self.state.u.c[a][p] = s;
-                    n += 1;
-                } else if x < -s {
-                    self.state.u.c[a][p] = -s;
-                    n += 1;
+                for x in &mut self.state.u.c[a][r.clone()] {
+                    let over = (*x > s) as usize + (*x < -s) as usize;
+                    n += over;
+                    if over != 0 {
+                        *x = if *x > s { s } else { -s };
+                    }
                 }
             }
         }

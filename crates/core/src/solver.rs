@@ -148,17 +148,25 @@ impl<T: Real> Cnn<T> {
         let four = T::of(4.0);
         let (tdt, half, three) = (T::of(dt), T::of(0.5), T::of(3.0));
         // ubar into state.ubar, vbar into work.p; then B * inputs + F into bias.
+        // (Element-wise loops run over the plan's runs of consecutive cells:
+        // contiguous slices, vectorised; the same values as a loop over
+        // the cell list.)
         {
             let st = &mut self.state;
-            for &p in &self.lattice.cells {
-                let p = p as usize;
+            let vbar = &mut self.work.p;
+            for r in self.plan.node_runs() {
                 for a in 0..3 {
+                    let (ub, vb) = (&mut st.ubar.c[a][r.clone()], &mut vbar.c[a][r.clone()]);
+                    let (u, up) = (&st.u.c[a][r.clone()], &st.u_prev.c[a][r.clone()]);
+                    let (v, vp) = (&st.v.c[a][r.clone()], &st.v_prev.c[a][r.clone()]);
                     if bdf1 {
-                        st.ubar.c[a][p] = st.u.c[a][p];
-                        self.work.p.c[a][p] = st.v.c[a][p];
+                        ub.copy_from_slice(u);
+                        vb.copy_from_slice(v);
                     } else {
-                        st.ubar.c[a][p] = (four * st.u.c[a][p] - st.u_prev.c[a][p]) * third;
-                        self.work.p.c[a][p] = (four * st.v.c[a][p] - st.v_prev.c[a][p]) * third;
+                        for k in 0..ub.len() {
+                            ub[k] = (four * u[k] - up[k]) * third;
+                            vb[k] = (four * v[k] - vp[k]) * third;
+                        }
                     }
                 }
             }
@@ -201,12 +209,18 @@ impl<T: Real> Cnn<T> {
         self.state.u_prev.copy_from(&self.state.u);
         {
             let st = &mut self.state;
-            for &p in &self.lattice.cells {
-                let p = p as usize;
+            for r in self.plan.node_runs() {
                 for a in 0..3 {
-                    let (v, vp) = (st.v.c[a][p], st.v_prev.c[a][p]);
-                    let slope = if bdf1 { v } else { half * (three * v - vp) };
-                    st.u.c[a][p] += tdt * slope;
+                    let u = &mut st.u.c[a][r.clone()];
+                    let (v, vp) = (&st.v.c[a][r.clone()], &st.v_prev.c[a][r.clone()]);
+                    for k in 0..u.len() {
+                        let slope = if bdf1 {
+                            v[k]
+                        } else {
+                            half * (three * v[k] - vp[k])
+                        };
+                        u[k] += tdt * slope;
+                    }
                 }
             }
         }
@@ -214,10 +228,13 @@ impl<T: Real> Cnn<T> {
         self.apply_targets();
         let report = self.relax(opts);
         let st = &mut self.state;
-        for &p in &self.lattice.cells {
-            let p = p as usize;
+        for r in self.plan.node_runs() {
             for a in 0..3 {
-                st.v.c[a][p] = tcv * (st.u.c[a][p] - st.ubar.c[a][p]);
+                let v = &mut st.v.c[a][r.clone()];
+                let (u, ub) = (&st.u.c[a][r.clone()], &st.ubar.c[a][r.clone()]);
+                for k in 0..v.len() {
+                    v[k] = tcv * (u[k] - ub[k]);
+                }
             }
         }
         self.time_s += dt;

@@ -396,6 +396,15 @@ impl Plan {
             .flat_map(|r| r.start as usize..(r.start + r.len) as usize)
     }
 
+    /// Every run as a range of padded nodes (consecutive cells with one
+    /// template), in cell order: element-wise loops over these slices
+    /// visit exactly the cells, contiguously.
+    pub fn node_runs(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        self.runs
+            .iter()
+            .map(|r| r.start as usize..(r.start + r.len) as usize)
+    }
+
     fn chunk_runs(&self, i: usize) -> &[Run] {
         let c = &self.chunks[i];
         &self.runs[c.runs[0] as usize..c.runs[1] as usize]
