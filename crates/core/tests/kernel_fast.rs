@@ -540,3 +540,25 @@ proptest! {
         check_all(&pb, 1e-5);
     }
 }
+
+/// An executor that runs task 0 twice (a faulty implementation).
+struct Twice;
+impl Executor for Twice {
+    fn for_each(&self, tasks: usize, f: &(dyn Fn(usize) + Sync)) {
+        for i in 0..tasks {
+            f(i);
+        }
+        f(0);
+    }
+}
+
+#[test]
+fn a_faulty_executor_panics_instead_of_aliasing_outputs() {
+    let pb = Problem::new(3, [20, 5, 5], 2, 100, 0);
+    let plan = Plan::for_operator(&pb.op(), &[]);
+    let mut out = Field3::zeros(pb.len());
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        plan.apply_masked(&pb.op(), &pb.fixed, &pb.x, &mut out, &Twice)
+    }));
+    assert!(r.is_err());
+}

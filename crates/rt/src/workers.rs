@@ -262,8 +262,16 @@ impl Drop for Close<'_> {
         let sh = &*self.pool.shared;
         let s = sh.ctl.fetch_and(!OPEN, Ordering::AcqRel);
         let joined = (s & JOINED) as usize;
+        let mut spins = 0u32;
         while sh.done.load(Ordering::Acquire) < joined {
-            std::hint::spin_loop();
+            // A worker that joined may have been preempted mid-task (a
+            // loaded machine): after a while, give it the CPU.
+            spins = spins.saturating_add(1);
+            if spins < 4096 {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
         }
         self.pool.busy.store(false, Ordering::Release);
     }

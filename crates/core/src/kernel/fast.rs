@@ -89,7 +89,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use std::ops::Range;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use super::reference::{Mask, Operator, Sweep, TEMPLATE_LEN};
 use super::simd::{Fused, Madd, Split, V};
@@ -602,14 +602,31 @@ fn run_chunk<E: Epi>(
 
 /// Runs `f` on every chunk through `exec` and sums its results in chunk
 /// order (deterministic whatever the executor).
+///
+/// Each task takes its chunk's output range: a task index that comes twice
+/// (a faulty [`Executor`]) panics before it touches the output, so no two
+/// live views of one range can exist whatever the executor does.
 fn reduce(plan: &Plan, exec: &dyn Executor, f: &(dyn Fn(usize) -> f64 + Sync)) -> f64 {
     let n = plan.chunks.len();
     let parts = [const { AtomicU64::new(0) }; MAX_CHUNKS];
-    exec.for_each(n, &|i| parts[i].store(f(i).to_bits(), Ordering::Relaxed));
+    let taken = [const { AtomicBool::new(false) }; MAX_CHUNKS];
+    exec.for_each(n, &|i| {
+        take(&taken, n, i);
+        parts[i].store(f(i).to_bits(), Ordering::Relaxed)
+    });
     parts[..n]
         .iter()
         .map(|p| f64::from_bits(p.load(Ordering::Relaxed)))
         .fold(0.0, |s, x| s + x)
+}
+
+/// Marks task `i` of `n` as run; panics if it is out of range or ran
+/// before.
+fn take(taken: &[AtomicBool; MAX_CHUNKS], n: usize, i: usize) {
+    assert!(
+        i < n && !taken[i].swap(true, Ordering::AcqRel),
+        "executor ran task {i} of {n} twice or out of range"
+    );
 }
 
 /// As [`reduce`] with two sums.
@@ -621,7 +638,9 @@ fn reduce2(
     let n = plan.chunks.len();
     let p0 = [const { AtomicU64::new(0) }; MAX_CHUNKS];
     let p1 = [const { AtomicU64::new(0) }; MAX_CHUNKS];
+    let taken = [const { AtomicBool::new(false) }; MAX_CHUNKS];
     exec.for_each(n, &|i| {
+        take(&taken, n, i);
         let (a, b) = f(i);
         p0[i].store(a.to_bits(), Ordering::Relaxed);
         p1[i].store(b.to_bits(), Ordering::Relaxed);

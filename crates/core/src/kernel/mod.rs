@@ -1,7 +1,7 @@
 //! The kernels: the operator `K u`, the residual, the cell-update
 //! preconditioner and the CNN sweep, over the padded lattice.
 //!
-//! * [`reference`] (re-exported here: `kernel::apply_masked`,
+//! * [`mod@reference`] (re-exported here: `kernel::apply_masked`,
 //!   `kernel::sweep_range`, ...) is the straightforward loop over cells,
 //!   neighbours and 3x3 blocks, generic over [`crate::Real`]. It is the
 //!   oracle: every faster kernel is tested against it.
