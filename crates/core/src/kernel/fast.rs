@@ -448,31 +448,42 @@ unsafe fn group<const W: usize, const B: usize, M: Madd, E: Epi>(
         let mut acc = [V::<W>::zero(); B];
         let mut acc2 = [V::<W>::zero(); B];
         for b in 0..3 {
-            let base = x[b];
             let ab = 3 * a + b;
+            // One pointer per vector; an entry adds its offset to each.
+            let pv: [*const f32; B] = std::array::from_fn(|v| x[b].wrapping_add(pos[v]));
             let list = &ent[st[ab] as usize..st[ab + 1] as usize];
             let pairs = list.chunks_exact(2);
             let rest = pairs.remainder();
             for pr in pairs {
-                let c0 = V::<W>::splat(coef[pr[0].q as usize]);
-                let c1 = V::<W>::splat(coef[pr[1].q as usize]);
-                let b0 = base.wrapping_offset(pr[0].off as isize);
-                let b1 = base.wrapping_offset(pr[1].off as isize);
+                // SAFETY: `q < TEMPLATE_LEN` for every entry (Plan::new
+                // builds them so).
+                let (c0, c1) = unsafe {
+                    (
+                        V::<W>::splat(*coef.get_unchecked(pr[0].q as usize)),
+                        V::<W>::splat(*coef.get_unchecked(pr[1].q as usize)),
+                    )
+                };
+                let (o0, o1) = (pr[0].off as isize, pr[1].off as isize);
                 for v in 0..B {
                     // SAFETY: the caller guarantees these W values are
                     // readable (cells of the run and their neighbours).
-                    let (n0, n1) =
-                        unsafe { (V::<W>::load(b0.add(pos[v])), V::<W>::load(b1.add(pos[v]))) };
+                    let (n0, n1) = unsafe {
+                        (
+                            V::<W>::load(pv[v].wrapping_offset(o0)),
+                            V::<W>::load(pv[v].wrapping_offset(o1)),
+                        )
+                    };
                     acc[v] = acc[v].madd::<M>(c0, n0);
                     acc2[v] = acc2[v].madd::<M>(c1, n1);
                 }
             }
             for en in rest {
-                let c = V::<W>::splat(coef[en.q as usize]);
-                let bp = base.wrapping_offset(en.off as isize);
+                // SAFETY: as above.
+                let c = V::<W>::splat(unsafe { *coef.get_unchecked(en.q as usize) });
+                let o = en.off as isize;
                 for v in 0..B {
                     // SAFETY: as above.
-                    let n = unsafe { V::<W>::load(bp.add(pos[v])) };
+                    let n = unsafe { V::<W>::load(pv[v].wrapping_offset(o)) };
                     acc[v] = acc[v].madd::<M>(c, n);
                 }
             }
