@@ -31,6 +31,11 @@ const NODE: [f32; 4] = [0.55, 0.75, 0.95, 1.0];
 const FIXED: [f32; 4] = [0.95, 0.25, 0.25, 1.0];
 /// Seconds of history in the plots.
 const HISTORY_S: f64 = 30.0;
+/// Most points a plot line is drawn with (the history is decimated to it,
+/// keeping each bucket's extremes).
+pub const PLOT_POINTS: usize = 600;
+/// Redraw interval while nothing moves (ms).
+const IDLE_REPAINT_MS: u64 = 200;
 
 /// A tool path: `(t s, position m)` rows.
 type ToolPath = Vec<(f64, [f64; 3])>;
@@ -175,6 +180,20 @@ impl ViewerApp {
         Ok(())
     }
 
+    /// Whether anything on screen may change by itself: the tool on its
+    /// way to the mouse, a force, a deformed tissue (still relaxing), a
+    /// replay or a recording, a drag.
+    fn busy(&self) -> bool {
+        let f = &self.frame;
+        let tool = Vec3::from(f.tool_m.map(|x| x as f32));
+        f.contact
+            || f.force_n != [0.0; 3]
+            || (tool - self.tool_target).length() > 1e-6
+            || f.u_m.iter().any(|u| *u != [0.0; 3])
+            || self.replay.is_some()
+            || self.recording.is_some()
+    }
+
     /// Frames per second over the last second.
     fn fps(&self) -> f64 {
         match (self.frame_times.front(), self.frame_times.back()) {
@@ -286,6 +305,39 @@ impl ViewerApp {
         }
         self.colormap_scale_m = scale;
     }
+}
+
+/// At most about `max_points` of `points` (in order): the first and last
+/// point and, of each bucket of consecutive points, its lowest and highest
+/// (in their order), so that a peak of the force survives.
+pub fn decimate(points: &[[f64; 2]], max_points: usize) -> Vec<[f64; 2]> {
+    let n = points.len();
+    if n <= max_points.max(4) {
+        return points.to_vec();
+    }
+    let buckets = (max_points.max(4) - 2) / 2;
+    let size = (n - 2).div_ceil(buckets);
+    let mut out = Vec::with_capacity(2 * buckets + 2);
+    out.push(points[0]);
+    for b in points[1..n - 1].chunks(size) {
+        let lo = b
+            .iter()
+            .enumerate()
+            .min_by(|x, y| x.1[1].total_cmp(&y.1[1]));
+        let hi = b
+            .iter()
+            .enumerate()
+            .max_by(|x, y| x.1[1].total_cmp(&y.1[1]));
+        if let (Some((i, l)), Some((j, h))) = (lo, hi) {
+            match i.cmp(&j) {
+                std::cmp::Ordering::Less => out.extend([*l, *h]),
+                std::cmp::Ordering::Greater => out.extend([*h, *l]),
+                std::cmp::Ordering::Equal => out.push(*l),
+            }
+        }
+    }
+    out.push(points[n - 1]);
+    out
 }
 
 /// Where the mouse may take the tool: the model's bounds `lo`..`hi` (m)
@@ -568,7 +620,8 @@ impl ViewerApp {
         let width = (ui.available_width() - 8.0) / 2.0;
         let height = ui.available_height().max(170.0);
         let pts = |f: &dyn Fn(&Sample) -> f64| -> PlotPoints<'static> {
-            self.history.iter().map(|s| [s.t_s, f(s)]).collect()
+            let all: Vec<[f64; 2]> = self.history.iter().map(|s| [s.t_s, f(s)]).collect();
+            decimate(&all, PLOT_POINTS).into()
         };
         let fmag = pts(&|s| s.force_n.iter().map(|x| x * x).sum::<f64>().sqrt());
         let fz = pts(&|s| s.force_n[2]);
@@ -587,6 +640,7 @@ impl ViewerApp {
                     .allow_drag(false)
                     .allow_zoom(false)
                     .allow_scroll(false)
+                    .show_background(false)
                     .show(ui, |p| {
                         p.line(Line::new("|F|", fmag).color(Color32::from_rgb(255, 200, 40)));
                         p.line(Line::new("Fz", fz).color(Color32::from_rgb(90, 170, 255)));
@@ -604,6 +658,7 @@ impl ViewerApp {
                     .allow_drag(false)
                     .allow_zoom(false)
                     .allow_scroll(false)
+                    .show_background(false)
                     .show(ui, |p| {
                         p.line(Line::new("|u|", umag).color(Color32::from_rgb(120, 230, 140)));
                         p.line(Line::new("uz", uz).color(Color32::from_rgb(230, 120, 220)));
@@ -765,6 +820,10 @@ pub fn run_report_line(r: &hapticell_rt::RunReport) -> String {
 }
 
 impl eframe::App for ViewerApp {
+    fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {
+        BACKGROUND.to_normalized_gamma_f32()
+    }
+
     fn on_exit(&mut self) {
         if let Some(r) = self.session.stop()
             && self.opts.screenshot.is_some()
@@ -809,19 +868,28 @@ impl eframe::App for ViewerApp {
         }
 
         let t_panels = Instant::now();
+        // The panels draw no background of their own: the window is
+        // cleared to the view's background once (`clear_color`), and on a
+        // software rasteriser every full-panel fill is a textured, blended
+        // pass over its pixels each frame.
+        let panel = egui::Frame::side_top_panel(ui.style()).fill(Color32::TRANSPARENT);
         egui::Panel::left("controls")
+            .frame(panel)
             .default_size(270.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| self.side_panel(ui));
             });
         egui::Panel::bottom("plots")
+            .frame(panel)
             .resizable(true)
             .min_size(190.0)
             .default_size(230.0)
             .show(ui, |ui| self.plots(ui));
         let panels_ms = t_panels.elapsed().as_secs_f64() * 1e3;
+        // The 3D view's background is the window's clear colour
+        // (`clear_color`): no full-view fill drawn over it every frame.
         egui::CentralPanel::default()
-            .frame(egui::Frame::NONE.fill(BACKGROUND))
+            .frame(egui::Frame::NONE)
             .show(ui, |ui| self.view3d(ui));
         self.profile.add(FrameTimes {
             interval_ms,
@@ -864,6 +932,33 @@ impl eframe::App for ViewerApp {
                 ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
             }
         }
-        ui.ctx().request_repaint();
+        if self.opts.screenshot.is_some() || self.busy() {
+            ui.ctx().request_repaint();
+        } else {
+            // Nothing moves: redraw a few times a second for the rates
+            // (input events repaint at once anyway).
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(IDLE_REPAINT_MS));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimate_keeps_the_ends_and_the_peaks_within_its_budget() {
+        let pts: Vec<[f64; 2]> = (0..5000)
+            .map(|i| [i as f64, if i == 2345 { 9.0 } else { (i % 7) as f64 }])
+            .collect();
+        let d = decimate(&pts, PLOT_POINTS);
+        assert!(d.len() <= PLOT_POINTS, "{}", d.len());
+        assert_eq!(d.first(), pts.first());
+        assert_eq!(d.last(), pts.last());
+        assert!(d.contains(&[2345.0, 9.0]));
+        assert!(d.windows(2).all(|w| w[0][0] < w[1][0]));
+        let few = &pts[..100];
+        assert_eq!(decimate(few, PLOT_POINTS), few.to_vec());
     }
 }

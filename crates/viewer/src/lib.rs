@@ -63,8 +63,13 @@ pub struct ViewerOptions {
     pub rate_hz: f64,
     /// Window size (points).
     pub window_size: [f32; 2],
-    /// Multisampling of the whole window (1 = off).
+    /// Multisampling of the whole window (1 = off, the default: on a
+    /// software rasteriser 4x multisampling costs about half the frame
+    /// rate).
     pub msaa_samples: u16,
+    /// Wait for the display's vertical sync before presenting (`false`:
+    /// present at once, as fast as frames are drawn).
+    pub vsync: bool,
 }
 
 impl Default for ViewerOptions {
@@ -79,7 +84,8 @@ impl Default for ViewerOptions {
             show_nodes: false,
             rate_hz: 1000.0,
             window_size: [1280.0, 800.0],
-            msaa_samples: 4,
+            msaa_samples: 1,
+            vsync: true,
         }
     }
 }
@@ -146,7 +152,15 @@ pub fn run_with(
         renderer: eframe::Renderer::Wgpu,
         depth_buffer: 24,
         multisampling: opts.msaa_samples.max(1),
+        // egui's dither adds a noise function to every pixel of the window.
+        dithering: false,
         ..Default::default()
+    };
+    let mut native = native;
+    native.wgpu_options.surface.present_mode = if opts.vsync {
+        eframe::wgpu::PresentMode::AutoVsync
+    } else {
+        eframe::wgpu::PresentMode::AutoNoVsync
     };
     let shot: app::ShotResult = Arc::new(Mutex::new(None));
     let screenshot = opts.screenshot.clone();

@@ -25,6 +25,37 @@ pub struct FrameProfile {
     panels_ms: f64,
     eframe_cpu_ms: f64,
     cpu_frames: u32,
+    graphics_cpu_start_ms: Option<f64>,
+}
+
+/// CPU time (ms) used so far by this process's threads other than the
+/// haptic thread and its writer (`hapticell-hapti*`, `hapticell-write*`):
+/// the graphics side, i.e. the UI thread and the software rasteriser's
+/// worker threads. Unlike wall time it hardly depends on what else the
+/// machine runs. Read from `/proc/self/task/*/stat` (Linux; `None`
+/// elsewhere or if it cannot be read).
+pub fn graphics_cpu_ms() -> Option<f64> {
+    if !cfg!(target_os = "linux") {
+        return None;
+    }
+    let mut ticks = 0u64;
+    for t in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        if comm.starts_with("hapticell-hapti") || comm.starts_with("hapticell-write") {
+            continue;
+        }
+        let Ok(stat) = std::fs::read_to_string(t.path().join("stat")) else {
+            continue;
+        };
+        // After the parenthesised name: state, then fields 4..; utime and
+        // stime are fields 14 and 15 of the whole line.
+        let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let field = |i: usize| f.get(i).and_then(|x| x.parse::<u64>().ok()).unwrap_or(0);
+        ticks += field(11) + field(12);
+    }
+    // /proc reports in USER_HZ, 100 per second on Linux.
+    Some(ticks as f64 * 10.0)
 }
 
 /// The phases of one frame (ms).
@@ -50,6 +81,9 @@ impl FrameProfile {
         self.seen += 1;
         if self.seen <= WARMUP_FRAMES {
             return;
+        }
+        if self.frames == 0 {
+            self.graphics_cpu_start_ms = graphics_cpu_ms();
         }
         self.frames += 1;
         self.interval_ms += t.interval_ms;
@@ -77,8 +111,17 @@ impl FrameProfile {
         }
     }
 
+    /// Graphics CPU time per measured frame (ms, all graphics threads
+    /// together, see [`graphics_cpu_ms`]), if it could be read.
+    pub fn graphics_cpu_ms_per_frame(&self) -> Option<f64> {
+        let start = self.graphics_cpu_start_ms?;
+        let now = graphics_cpu_ms()?;
+        (self.frames > 1).then(|| (now - start) / (self.frames - 1) as f64)
+    }
+
     /// The means as a JSON object (ms): `frame`, `ui`, `latest`, `mesh`,
-    /// `panels`, `eframe_cpu` and `render` (frame minus eframe's CPU time).
+    /// `panels`, `eframe_cpu`, `render` (frame minus eframe's CPU time) and
+    /// `graphics_cpu` (CPU time of all graphics threads per frame).
     pub fn json(&self) -> String {
         let n = self.frames.max(1) as f64;
         let cpu = if self.cpu_frames > 0 {
@@ -95,7 +138,7 @@ impl FrameProfile {
             }
         };
         format!(
-            "{{\"frames\":{},\"frame\":{},\"ui\":{},\"latest\":{},\"mesh\":{},\"panels\":{},\"eframe_cpu\":{},\"render\":{}}}",
+            "{{\"frames\":{},\"frame\":{},\"ui\":{},\"latest\":{},\"mesh\":{},\"panels\":{},\"eframe_cpu\":{},\"render\":{},\"graphics_cpu\":{}}}",
             self.frames,
             num(frame),
             num(self.ui_ms / n),
@@ -104,6 +147,7 @@ impl FrameProfile {
             num(self.panels_ms / n),
             num(cpu),
             num(frame - cpu),
+            num(self.graphics_cpu_ms_per_frame().unwrap_or(f64::NAN)),
         )
     }
 }
@@ -126,5 +170,8 @@ mod tests {
         assert_eq!(p.frames(), 4);
         assert!((p.mean_fps() - 50.0).abs() < 1e-9);
         assert!(p.json().contains("\"render\":15.00"), "{}", p.json());
+        if cfg!(target_os = "linux") {
+            assert!(graphics_cpu_ms().is_some_and(|c| c >= 0.0));
+        }
     }
 }

@@ -48,7 +48,12 @@ fn fs_main(i: VsOut) -> @location(0) vec4<f32> {
     let l = normalize(g.light_dir.xyz);
     let diffuse = max(dot(n, l), 0.0);
     let h = normalize(l + to_eye);
-    let specular = pow(max(dot(n, h), 0.0), 40.0) * 0.3;
+    // (n.h)^40 by squaring: a software rasteriser's pow is an exp2/log2
+    // pair per fragment.
+    let s2 = max(dot(n, h), 0.0) * max(dot(n, h), 0.0);
+    let s8 = (s2 * s2) * (s2 * s2);
+    let s32 = (s8 * s8) * (s8 * s8);
+    let specular = s32 * s8 * 0.3;
     let fill = max(dot(n, normalize(vec3<f32>(-l.x, -l.y, 0.5))), 0.0) * 0.15;
     let rgb = i.color.rgb * (0.22 + 0.7 * diffuse + fill) + vec3<f32>(specular);
     return vec4<f32>(rgb, i.color.a);

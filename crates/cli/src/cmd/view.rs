@@ -33,9 +33,13 @@ pub struct ViewArgs {
     /// Window size in points, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x800", value_name = "WxH")]
     pub size: String,
-    /// Multisampling (1 = off, 4 = smooth edges).
-    #[arg(long, default_value_t = 4, value_name = "N")]
+    /// Multisampling (1 = off, 4 = smooth edges at about half the frame
+    /// rate on a software rasteriser).
+    #[arg(long, default_value_t = 1, value_name = "N")]
     pub msaa: u16,
+    /// Present without waiting for vertical sync (draw as fast as possible).
+    #[arg(long)]
+    pub no_vsync: bool,
 }
 
 /// Runs `hapticell view`.
@@ -72,6 +76,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         rate_hz: args.rate,
         window_size: [w, h],
         msaa_samples: args.msaa,
+        vsync: !args.no_vsync,
         ..Default::default()
     };
     let loader: hapticell_viewer::Loader = std::sync::Arc::new(scenario_setup);
