@@ -36,6 +36,7 @@ pub mod haptics;
 pub mod kernel;
 pub mod lattice;
 pub mod material;
+pub mod multigrid;
 pub mod real;
 pub mod region;
 pub mod solver;

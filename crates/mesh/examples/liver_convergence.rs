@@ -1,0 +1,133 @@
+//! Ticks to convergence after a step load on the 20 cm liver: plain CNN
+//! (Jacobi) sweeps, Chebyshev, multigrid V-cycles and MG-preconditioned CG,
+//! each with a fixed amount of work per tick, warm-started from the last
+//! tick (f32, as the haptic loop runs).
+//!
+//! ```text
+//! cargo run --release -p hapticell-mesh --example liver_convergence -- [NODES] [MAX_TICKS]
+//! ```
+//!
+//! The model: `../shared/data/liver-smooth.obj` scaled so that its longest
+//! side is 0.20 m, voxelized at the spacing that gives at least NODES cells
+//! (default 50,000), Table 1 tissue, the nodes in the lowest 20% of its
+//! height fixed (its bed), and a step load of -10 Pa on the top surface in
+//! a 5 cm x 5 cm column over the centre (see `docs/solver.md`). Prints one
+//! line per method and budget: ticks until the static relative residual is
+//! below 1e-3, the counted work per tick (fine sweep equivalents) and the
+//! measured time per tick on this machine (one thread, the kernels the
+//! solver calls at the time of the run).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use hapticell_core::multigrid::{TickMethod, TickOptions, TickSolver, residual_ticks};
+use hapticell_core::{Cnn, CnnParams, Components, Material, Region};
+use hapticell_mesh::{Units, VoxelizeOptions, read_path, voxelize_mesh};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let nodes: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(50_000);
+    let max_ticks: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver-smooth.obj");
+    if !path.exists() {
+        eprintln!("note: {} is absent; nothing to do", path.display());
+        return;
+    }
+    let t0 = Instant::now();
+    let mut cnn = liver(&path, nodes);
+    eprintln!(
+        "liver: {} cells, h = {:.2} mm, built in {:.2} s",
+        cnn.cell_count(),
+        cnn.grid().spacing_m() * 1e3,
+        t0.elapsed().as_secs_f64()
+    );
+    let force: Vec<_> = cnn.cells().map(|n| (n, cnn.force(n))).collect();
+    println!("| method | steps/tick | ticks to 1e-3 | work/tick (sweeps) | us/tick | setup s |");
+    println!("|---|---|---|---|---|---|");
+    for (method, steps) in [
+        (TickMethod::Jacobi, 4),
+        (TickMethod::Chebyshev, 4),
+        (TickMethod::VCycle, 1),
+        (TickMethod::MgCg, 1),
+        (TickMethod::Chebyshev, 2),
+        (TickMethod::VCycle, 2),
+    ] {
+        // Fresh start: at rest, then the step load.
+        cnn.reset();
+        cnn.clear_forces();
+        let t = Instant::now();
+        let mut s = TickSolver::new(&mut cnn, TickOptions::method(method).with_steps(steps))
+            .expect("solver");
+        let setup = t.elapsed().as_secs_f64();
+        for &(n, f) in &force {
+            cnn.set_force(n, f);
+        }
+        let count = residual_ticks(&mut cnn, &mut s, 1e-3, max_ticks);
+        // Time the ticks alone (the residual checks excluded), from rest.
+        cnn.reset();
+        s.restart();
+        let k = count.ticks.unwrap_or(max_ticks).clamp(1, 50);
+        let t = Instant::now();
+        for _ in 0..k {
+            s.tick(&mut cnn);
+        }
+        let us = t.elapsed().as_secs_f64() * 1e6 / k as f64;
+        println!(
+            "| {} | {steps} | {} | {:.2} | {us:.0} | {setup:.2} |",
+            method.name(),
+            count
+                .ticks
+                .map_or(format!("> {max_ticks}"), |t| t.to_string()),
+            count.work_per_tick,
+        );
+        if let Some(h) = s.hierarchy() {
+            eprintln!(
+                "  levels {:?}, templates {:?}, coarse unknowns {}",
+                h.level_cells(),
+                h.level_templates(),
+                h.coarse_unknowns()
+            );
+        } else {
+            eprintln!("  bounds of D^-1 K: {:?}", s.bounds());
+        }
+    }
+}
+
+/// The 20 cm liver with at least `nodes` cells: bed fixed, top pressed.
+fn liver(path: &std::path::Path, nodes: usize) -> Cnn<f32> {
+    let mut mesh = read_path(path, Units::M).expect("liver-smooth.obj");
+    let longest = mesh.bbox().expect("vertices").longest_side();
+    mesh.scale(0.20 / longest);
+    let b = mesh.bbox().expect("vertices");
+    let volume = hapticell_mesh::mesh_volume(&mesh);
+    let mut h = (volume / nodes as f64).cbrt();
+    let model = loop {
+        let m = voxelize_mesh(&mesh, h, &VoxelizeOptions::default()).expect("voxelize");
+        if m.cell_count() >= nodes {
+            break m;
+        }
+        h *= 0.98;
+    };
+    let grid = model.to_grid(vec![Material::liver()]).expect("grid");
+    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).expect("network");
+    let height = b.max[2] - b.min[2];
+    let bed = Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, b.min[2] + 0.2 * height],
+    };
+    for n in cnn.cells_in(&bed) {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let c = [0.5 * (b.min[0] + b.max[0]), 0.5 * (b.min[1] + b.max[1])];
+    let column = Region::Box {
+        min: [c[0] - 0.025, c[1] - 0.025, b.min[2] + 0.5 * height],
+        max: [c[0] + 0.025, c[1] + 0.025, 1.0],
+    };
+    let (forces, faces) = cnn.traction_forces(&column, [0.0, 0.0, -10.0]);
+    assert!(faces > 0, "no loaded face");
+    for (n, f) in forces {
+        cnn.add_force(n, f);
+    }
+    cnn
+}
