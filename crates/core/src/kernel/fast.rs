@@ -37,7 +37,8 @@
 //! nodes share each broadcast coefficient). The last group of a run is
 //! shifted back so that its last vector ends at the run's end: lanes
 //! computed twice write the same value twice, and are excluded from the
-//! reductions. Runs shorter than `W` use the reference per-cell code.
+//! reductions. Runs shorter than `W` take a per-cell path: the reference
+//! formula, vectorised over the 9 entries of each neighbour block.
 //! Constraint masks are applied per lane with selects (the fixed rows of
 //! [`apply_masked`](Plan::apply_masked), the scalar diagonal of partly fixed
 //! cells in the sweep), so a contact patch inside a run stays on the vector
