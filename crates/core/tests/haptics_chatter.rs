@@ -108,8 +108,9 @@ fn slow_press_hold_release_touches_once_or_twice() {
 fn fast_press_does_not_chatter_and_did_without_the_minimum_hold() {
     // 5 cm/s, 12 mm: the heavy cell that the stopping tool decelerates in
     // one tick separates once (a bounce) and comes back; no cycle.
-    let with = press(0.012, 0.05, SceneConfig::new(0.01).min_hold_ticks);
-    report("5 cm/s, 12 mm, minimum hold 3 ticks", &with);
+    let ticks = SceneConfig::new(0.01).min_hold_ticks;
+    let with = press(0.012, 0.05, ticks);
+    report(&format!("5 cm/s, 12 mm, minimum hold {ticks} ticks"), &with);
     assert!(with.touches <= 4, "{} touches", with.touches);
     assert!(with.engaged <= 8, "{} engagements", with.engaged);
     assert!(

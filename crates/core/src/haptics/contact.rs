@@ -51,14 +51,16 @@
 //! the whole hold).
 //!
 //! So a newly engaged cell is held for at least
-//! [`ContactSet::min_hold_ticks`] ticks (default 3: the dynamic step's
-//! BDF2 velocity and acceleration use the last three displacements, so
-//! after three ticks on the tool the cell's velocity is the tool's and the
-//! kick has left its reaction). During those ticks a reaction that is not
+//! [`ContactSet::min_hold_ticks`] ticks (default 5). The count comes from
+//! the dynamic step (BDF2, [`crate::solver`]): its right-hand side uses
+//! `u_n, u_(n-1), v_n, v_(n-1)` and `v` is made from the last three
+//! displacements, so a jump of a cell's displacement at one step is out of
+//! its reaction only four steps later: the fifth reaction after an
+//! engagement is the tissue's. During the first four a reaction that is not
 //! compressive does **not** release the cell but is **left out of the
 //! force**: the tool still never pulls, and the tissue is held at most
-//! `min_hold_ticks` ticks longer than the plain rule would (3 ms at 1 kHz).
-//! After them the plain rule applies. The scene sets the hold to 0 in
+//! 4 ticks longer than the plain rule would (4 ms at 1 kHz). From the fifth
+//! on the plain rule applies. The scene sets the hold to 0 in
 //! quasi-static mode, where there is no inertia and no kick.
 //!
 //! # The force
@@ -157,9 +159,9 @@ fn hold_target(
     }
 }
 
-/// Default of [`ContactSet::min_hold_ticks`]: BDF2's history of three
-/// displacements.
-pub const DEFAULT_MIN_HOLD_TICKS: u32 = 3;
+/// Default of [`ContactSet::min_hold_ticks`]: a displacement jump leaves
+/// the BDF2 step's history after four steps (module docs).
+pub const DEFAULT_MIN_HOLD_TICKS: u32 = 5;
 
 /// The set of held cells, preallocated.
 #[derive(Debug, Clone)]

@@ -108,7 +108,7 @@ pub struct SceneConfig {
     pub hold: HoldMode,
     /// Ticks a newly engaged cell is held whatever its reaction, its
     /// pulling reaction left out of the force (default
-    /// [`DEFAULT_MIN_HOLD_TICKS`], 3; 0 = off): the cure for contact
+    /// [`DEFAULT_MIN_HOLD_TICKS`], 5; 0 = off): the cure for contact
     /// chatter on coarse grids, see [`crate::haptics::contact`]. Not applied
     /// in [`StepMode::QuasiStatic`] (no inertia, no chatter).
     pub min_hold_ticks: u32,
