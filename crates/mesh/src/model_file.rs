@@ -184,10 +184,12 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
         ));
     }
     let input_volume_m3 = r.f64("input volume")?;
-    if !(input_volume_m3.is_finite() && input_volume_m3 >= 0.0) {
+    if !input_volume_m3.is_finite() {
         // Found by the `model_file` fuzz target: a NaN volume was accepted.
+        // (The island report is not bounded by the grid: the grid is
+        // cropped to the main body after islands are dropped.)
         return Err(MeshError::ModelFile(format!(
-            "input volume {input_volume_m3} m^3 is not a finite non-negative number"
+            "input volume {input_volume_m3} m^3 is not a finite number"
         )));
     }
     let islands = IslandReport {
@@ -195,12 +197,6 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
         island_cubes: r.u64("island report")? as usize,
         dropped: r.u8("island report")? != 0,
     };
-    if islands.islands > n || islands.island_cubes > n {
-        return Err(MeshError::ModelFile(format!(
-            "island report ({} islands, {} cubes) does not fit a grid of {n} cubes",
-            islands.islands, islands.island_cubes
-        )));
-    }
     r.room(n as u64, 2, "cubes")?;
     let bits = r.take(n.div_ceil(8), "the mask")?;
     let active: Vec<bool> = (0..n).map(|i| bits[i / 8] >> (i % 8) & 1 == 1).collect();

@@ -262,3 +262,16 @@ fn fuzz_finding_model_file_nan_volume() {
     let e = model_from_bytes(&b).unwrap_err().to_string();
     assert!(e.contains("input volume NaN"), "{e}");
 }
+
+/// Regression (found by `cargo fuzz run gmsh` after the fix above): a
+/// thin tet voxelized with islands dropped saves an island report larger
+/// than the cropped grid; a first version of that fix refused the saved
+/// model. A model the voxelizer made must always read back.
+#[test]
+fn fuzz_finding_island_report_of_a_cropped_grid_reads_back() {
+    let msh = b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n4\n1 0 0 0\n2 1 0 0\n3 0 1 1\n4 5 0 1\n$EndNodes\n$Elements\n2\n1 4 2 1 1 1 2 3 4\n2 2 2 1 1 1 2 3\n$EndElements\n";
+    let mesh = read_bytes(msh, Format::Gmsh).unwrap();
+    let model = voxelize_mesh(&mesh, 5.0 / 16.0, &VoxelizeOptions::default()).unwrap();
+    let back = model_from_bytes(&model_to_bytes(&model)).unwrap();
+    assert_eq!(back, model);
+}
