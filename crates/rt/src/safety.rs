@@ -75,7 +75,8 @@ pub enum EventKind {
     DeviceBack,
     /// Too many consecutive compute overruns (force ramping out, latched).
     Overrun,
-    /// A non-finite force or simulation fault (force zeroed, model reset).
+    /// A non-finite force or a fault the simulation reported (NaN, a
+    /// runaway state): force zeroed, model reset.
     NonFinite,
     /// A reset was requested and done.
     Reset,
@@ -110,7 +111,7 @@ impl EventKind {
             EventKind::DeviceSilent => "device silent: force ramped to zero",
             EventKind::DeviceBack => "device delivering again: force ramping in",
             EventKind::Overrun => "consecutive compute overruns: force ramped to zero until reset",
-            EventKind::NonFinite => "non-finite physics: force zeroed, model reset",
+            EventKind::NonFinite => "non-finite or runaway physics: force zeroed, model reset",
             EventKind::Reset => "reset: model at rest, force ramping in",
         }
     }

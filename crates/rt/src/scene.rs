@@ -2,6 +2,17 @@
 //! the CNN step and the force pipeline of one tick) to the runtime's
 //! [`Simulation`].
 //!
+//! Faults it reports to the runtime's safety stage (which then zeroes the
+//! force on that tick, counts a `non_finite` event and resets the model):
+//!
+//! * any [`hapticell_core::haptics::Fault`] of the scene (NaN or infinity
+//!   in the device input, the state, the loads or the force);
+//! * a **runaway** state: the network's output saturation clamped a
+//!   displacement on this tick. With the default displacement scale (the
+//!   organ's own extent) that happens only to an exploding state, long
+//!   before it overflows to infinity. [`SceneSim::with_runaway_check`]
+//!   turns it off for a model whose scale is set small on purpose.
+//!
 //! # Threads
 //!
 //! [`SceneSim::with_threads`] gives the scene's network a persistent
@@ -31,16 +42,45 @@ pub struct SceneSim<T: Real> {
     scene: HapticScene<T>,
     label: String,
     pool: Option<Arc<Pool>>,
+    runaway_check: bool,
+    /// The scenario's non-zero external loads (N), restored by a reset.
+    rest_loads_n: Vec<(hapticell_core::NodeId, [f64; 3])>,
 }
 
 impl<T: Real> SceneSim<T> {
     /// Wraps a scene; `label` names it in reports.
+    ///
+    /// The loads the scene holds now are its scenario's: a reset
+    /// restores them (a fault may have written NaN into one).
     pub fn new(scene: HapticScene<T>, label: impl Into<String>) -> Self {
-        Self {
+        let mut s = Self {
             scene,
             label: label.into(),
             pool: None,
-        }
+            runaway_check: true,
+            rest_loads_n: Vec::new(),
+        };
+        s.keep_current_loads();
+        s
+    }
+
+    /// Takes the scene's current external loads as the ones a reset
+    /// restores (call it after changing loads through
+    /// [`SceneSim::scene_mut`] between runs).
+    pub fn keep_current_loads(&mut self) {
+        let cnn = self.scene.cnn();
+        self.rest_loads_n = cnn
+            .cells()
+            .map(|n| (n, cnn.force(n)))
+            .filter(|(_, f)| *f != [0.0; 3])
+            .collect();
+    }
+
+    /// Whether a saturated output (a runaway state) counts as a fault (on
+    /// by default).
+    pub fn with_runaway_check(mut self, on: bool) -> Self {
+        self.runaway_check = on;
+        self
     }
 
     /// Wraps a scene whose solves share `threads` threads (the haptic
@@ -95,12 +135,19 @@ impl<T: Real> Simulation for SceneSim<T> {
             force_n: o.force_n,
             contact: o.contact,
             tool_m: o.tool_center_m,
-            fault: o.fault.is_some(),
+            fault: o.fault.is_some() || (self.runaway_check && o.solve.saturated > 0),
         }
     }
 
     fn reset(&mut self) {
+        // The scene's reset keeps the loads (they are the scenario's), so
+        // a NaN written into one would survive it: put them back too.
         self.scene.reset();
+        let cnn = self.scene.cnn_mut();
+        cnn.clear_forces();
+        for &(n, f) in &self.rest_loads_n {
+            cnn.set_force(n, f);
+        }
     }
 
     fn nodes(&self) -> usize {

@@ -9,7 +9,9 @@
 //! * A packet whose sequence number is not above the last accepted one is a
 //!   `duplicate` (equal) or `stale` (lower: reordered or replayed), as is
 //!   one whose timestamp goes back; malformed datagrams are counted by what
-//!   is wrong with them. None of them changes the device state.
+//!   is wrong with them. None of them changes the device state. A peer
+//!   whose ordering was poisoned (a sequence number or timestamp far
+//!   ahead) re-pairs after [`UdpConfig::repair_timeout_s`] of silence.
 //! * At most [`UdpConfig::max_packets_per_tick`] datagrams are read per
 //!   tick, so a flood costs a bounded time; the kernel drops what overflows
 //!   its socket buffer.
@@ -154,8 +156,14 @@ impl UdpDevice {
                 self.pair(from);
             }
             Some(_) => {
-                // The same address starting a new session after a silence.
-                if silent_long && self.last_seq.is_some_and(|s| p.seq <= s) {
+                // The same address starting a new session after a silence,
+                // or recovering from a packet that poisoned the ordering (a
+                // sequence number or timestamp far ahead): after the
+                // re-pair silence its next packet starts afresh.
+                let out_of_order = self
+                    .last_seq
+                    .is_some_and(|s| p.seq <= s || p.timestamp_us < self.last_ts_us);
+                if silent_long && out_of_order {
                     self.pair(from);
                 }
             }
