@@ -23,16 +23,22 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use hapticell_core::exec::{ExecHandle, Executor, Serial};
 use hapticell_core::haptics::{HapticScene, SceneConfig};
+use hapticell_core::kernel::fast::Level;
 use hapticell_core::kernel::{self, Sweep};
 use hapticell_core::{
     Cnn, CnnParams, Components, Field3, Grid, Material, Method, NodeId, Real, Region, SolveOptions,
 };
-use hapticell_rt::device::Trajectory;
+use hapticell_rt::Simulation;
+use hapticell_rt::device::{DeviceInput, Trajectory};
+use hapticell_rt::scene::SceneSim;
+use hapticell_rt::workers::Pool;
 use serde::Serialize;
 use serde_json::{Value, json};
 
@@ -59,7 +65,7 @@ pub enum Case {
 pub enum Precision {
     /// 32-bit floats.
     F32,
-    /// 64-bit floats (what `hapticell run` builds from a scenario today).
+    /// 64-bit floats (reference kernels only).
     F64,
 }
 
@@ -127,15 +133,25 @@ pub struct BenchArgs {
     #[arg(long, value_name = "N")]
     pub ticks: Option<usize>,
 
+    /// Ticks at most after the step load in the residual-ticks measurement
+    /// (default 1000, 200 with --quick; it also stops after 120 s).
+    #[arg(long, value_name = "N")]
+    pub residual_limit: Option<usize>,
+
     /// Relaxation iterations per tick (the work budget; default: the
     /// scenario's, capped at 25, as `hapticell run` does).
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
 
-    /// Working precision of the liver and scaling cases (default f64, what
-    /// `hapticell run` uses).
-    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    /// Working precision of the liver case (default f32, as `hapticell run`;
+    /// only f32 has the fast kernels).
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
     pub precision: Precision,
+
+    /// Threads of the liver case's tick (the haptic thread and persistent
+    /// workers; default 2).
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    pub threads: usize,
 
     /// Largest model of the scaling case, in nodes (default 1000000, 3000
     /// with --quick).
@@ -167,6 +183,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         bail!("--repeats {repeats}: use 1 to 1000");
     }
     let ticks = args.ticks.unwrap_or(if q { 20 } else { 1000 });
+    if let Some(n) = args.residual_limit
+        && !(1..=1_000_000).contains(&n)
+    {
+        bail!("--residual-limit {n}: use 1 to 1000000");
+    }
     if !(1..=1_000_000).contains(&ticks) {
         bail!("--ticks {ticks}: use 1 to 1000000");
     }
@@ -174,6 +195,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         && !(1..=100_000).contains(&n)
     {
         bail!("--iterations {n}: use 1 to 100000");
+    }
+    if !(1..=64).contains(&args.threads) {
+        bail!("--threads {}: use 1 to 64", args.threads);
     }
     let scaling_max = args
         .scaling_max
@@ -227,6 +251,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             quick: q,
             ticks,
             iterations: args.iterations,
+            threads: args.threads,
+            residual_limit: args.residual_limit.unwrap_or(if q {
+                200
+            } else {
+                RESIDUAL_TICK_LIMIT
+            }),
         };
         let v = match args.precision {
             Precision::F32 => liver_case::<f32>(&l)?,
@@ -236,12 +266,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     if has(Case::Scaling) {
         let budget = args.iterations.unwrap_or(25);
-        let rows = match args.precision {
-            Precision::F32 => scaling_case::<f32>(scaling_max, budget, q)?,
-            Precision::F64 => scaling_case::<f64>(scaling_max, budget, q)?,
-        };
+        let rows = scaling_case(scaling_max, budget, q)?;
         if let Some(p) = &args.plot {
-            plot_scaling(p, &rows, budget, args.precision)?;
+            plot_scaling(p, &rows, budget)?;
             progress(&format!("scaling: wrote {}", p.display()));
         }
         out.insert("scaling".into(), serde_json::to_value(&rows)?);
@@ -347,11 +374,6 @@ fn process_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// CPU time of the calling thread, in seconds.
-fn thread_cpu_s() -> f64 {
-    hapticell_rt::clock::thread_cpu_ns() as f64 * 1e-9
-}
-
 // ----- statistics -----------------------------------------------------
 
 fn median(v: &mut [f64]) -> f64 {
@@ -380,8 +402,11 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 /// One row of the sweep table.
 #[derive(Debug, Clone, Serialize)]
 pub struct SweepRow {
-    /// Which kernel.
+    /// Which kernel: `reference` (the straightforward loops) or `fast`.
     pub kernel: String,
+    /// The fast kernel's SIMD level (`avx512`, `avx2`, `baseline`), or
+    /// `scalar` for the reference.
+    pub simd: String,
     /// Cells swept.
     pub nodes: usize,
     /// Threads.
@@ -470,35 +495,77 @@ fn sweep_case(box_nodes: [usize; 3], repeats: usize) -> Result<Vec<SweepRow>> {
     let len = cnn.lattice().len();
     let cells: Vec<u32> = cnn.lattice().cells.clone();
     let u0 = seeded_state(&cells, len);
-    let s = cnn.static_sweep();
-    // The reference answer of one sweep from u0.
-    let mut want = u0.clone();
-    kernel::sweep_range(&s, &u0, want.slice_mut());
     let mut rows = Vec::new();
-    for threads in [1usize, 2] {
-        let mut a = u0.clone();
-        let mut b = u0.clone();
-        // Warm-up, then timed sweeps ping-ponging between two buffers.
-        reference_sweep(&s, &a, &mut b, threads);
-        let got_diff = max_diff(&cells, &b, &want);
-        let mut times = Vec::with_capacity(repeats);
-        let mut cpu = Vec::with_capacity(repeats);
-        for _ in 0..repeats {
-            let (t, c) = (Instant::now(), process_cpu_s());
+    // The reference answer of one sweep from u0 (the oracle of every row).
+    let mut want = u0.clone();
+    {
+        let s = cnn.static_sweep();
+        kernel::sweep_range(&s, &u0, want.slice_mut());
+        for threads in [1usize, 2] {
+            let mut a = u0.clone();
+            let mut b = u0.clone();
             reference_sweep(&s, &a, &mut b, threads);
-            times.push(t.elapsed().as_secs_f64());
-            cpu.push(process_cpu_s() - c);
-            std::mem::swap(&mut a, &mut b);
+            let diff = max_diff(&cells, &b, &want);
+            // Timed sweeps ping-ponging between two buffers.
+            let mut times = Vec::with_capacity(repeats);
+            let mut cpu = Vec::with_capacity(repeats);
+            for _ in 0..repeats {
+                let (t, c) = (Instant::now(), process_cpu_s());
+                reference_sweep(&s, &a, &mut b, threads);
+                times.push(t.elapsed().as_secs_f64());
+                cpu.push(process_cpu_s() - c);
+                std::mem::swap(&mut a, &mut b);
+            }
+            rows.push(sweep_row(
+                "reference",
+                "scalar",
+                cells.len(),
+                threads,
+                times,
+                cpu,
+                diff,
+            ));
         }
-        rows.push(sweep_row(
-            "reference",
-            cells.len(),
-            threads,
-            times,
-            cpu,
-            got_diff,
-        ));
     }
+    // The fast kernel: the best SIMD level on 1 and 2 threads (the rt
+    // worker pool), the lower levels this CPU has on 1 thread.
+    let pool = Pool::new(2).context("worker pool")?;
+    let best = Level::detect();
+    let mut levels: Vec<Level> = vec![best];
+    levels.extend(Level::supported().filter(|&l| l != best));
+    for level in levels {
+        if !cnn.plan_mut().set_level(level) {
+            continue;
+        }
+        let fs = cnn.fast_sweep();
+        let thread_counts: &[usize] = if level == best { &[1, 2] } else { &[1] };
+        for &threads in thread_counts {
+            let exec: &dyn Executor = if threads == 1 { &Serial } else { &pool };
+            let mut a = u0.clone();
+            let mut b = u0.clone();
+            fs.run(&a, &mut b, exec);
+            let diff = max_diff(&cells, &b, &want);
+            let mut times = Vec::with_capacity(repeats);
+            let mut cpu = Vec::with_capacity(repeats);
+            for _ in 0..repeats {
+                let (t, c) = (Instant::now(), process_cpu_s());
+                fs.run(&a, &mut b, exec);
+                times.push(t.elapsed().as_secs_f64());
+                cpu.push(process_cpu_s() - c);
+                std::mem::swap(&mut a, &mut b);
+            }
+            rows.push(sweep_row(
+                "fast",
+                level.name(),
+                cells.len(),
+                threads,
+                times,
+                cpu,
+                diff,
+            ));
+        }
+    }
+    cnn.plan_mut().set_level(best);
     Ok(rows)
 }
 
@@ -514,6 +581,7 @@ fn max_diff(cells: &[u32], a: &Field3<f32>, b: &Field3<f32>) -> f64 {
 
 fn sweep_row(
     kernel: &str,
+    level: &str,
     nodes: usize,
     threads: usize,
     mut times: Vec<f64>,
@@ -525,11 +593,12 @@ fn sweep_row(
     let med = median(&mut times);
     let cpu_med = median(&mut cpu);
     progress(&format!(
-        "sweep: {kernel} kernel, {threads} thread(s): {:.1} M node-sweeps/s",
+        "sweep: {kernel} kernel ({level}), {threads} thread(s): {:.1} M node-sweeps/s",
         nodes as f64 / med / 1e6
     ));
     SweepRow {
         kernel: kernel.into(),
+        simd: level.into(),
         nodes,
         threads,
         node_sweeps_per_s: nodes as f64 / med,
@@ -629,6 +698,8 @@ struct LiverOptions {
     quick: bool,
     ticks: usize,
     iterations: Option<usize>,
+    threads: usize,
+    residual_limit: usize,
 }
 
 /// The liver case's model: network, tool and path.
@@ -704,6 +775,7 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     progress("liver: building the model");
     let t_build = Instant::now();
     let setup = liver_setup::<T>(o)?;
+    let press_point_m = top_centre(&setup.cnn).map(|(n, _, _)| setup.cnn.position(n));
     let build_s = t_build.elapsed().as_secs_f64();
     let nodes = setup.cnn.cell_count();
     progress(&format!(
@@ -718,7 +790,7 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         max_iterations: setup.iterations,
         method: Method::Cg,
     };
-    let limit = if o.quick { 200 } else { RESIDUAL_TICK_LIMIT };
+    let limit = o.residual_limit;
     let mut residual_ticks = None;
     let mut history = Vec::new();
     let t_res = Instant::now();
@@ -744,7 +816,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     cfg.device = hapticell_core::haptics::DeviceSpec::preset(&setup.device)
         .unwrap_or_else(hapticell_core::haptics::DeviceSpec::falcon);
     cfg.solve.max_iterations = setup.iterations.max(1);
-    let mut scene = HapticScene::new(setup.cnn, cfg).context("cannot set up the haptic scene")?;
+    let scene = HapticScene::new(setup.cnn, cfg).context("cannot set up the haptic scene")?;
+    let mut sim = SceneSim::with_threads(scene, "bench liver", o.threads)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let fast = sim.scene().cnn().is_fast() && std::any::type_name::<T>() == "f32";
     let dt = 1e-3;
     let end = setup.path.end_s();
     let mut times = Vec::with_capacity(o.ticks);
@@ -754,11 +829,16 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     let t_all = Instant::now();
     for k in 0..o.ticks {
         let t_path = end * (k as f64 + 0.5) / o.ticks as f64;
-        let (pos, _) = setup.path.sample(t_path);
-        let (t, c) = (Instant::now(), thread_cpu_s());
-        let out = scene.tick(pos, dt);
+        let (pos, vel) = setup.path.sample(t_path);
+        let input = DeviceInput {
+            position_m: pos,
+            velocity_m_s: vel,
+            buttons: 0,
+        };
+        let (t, c) = (Instant::now(), process_cpu_s());
+        let out = sim.tick(&input, dt);
         times.push(t.elapsed().as_secs_f64() * 1e6);
-        cpu.push((thread_cpu_s() - c) * 1e6);
+        cpu.push((process_cpu_s() - c) * 1e6);
         contact_ticks += usize::from(out.contact);
         let f = out.force_n;
         max_force = max_force.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
@@ -785,17 +865,21 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     Ok(json!({
         "source": setup.source,
         "nodes": nodes,
-        "spacing_m": scene.cnn().grid().spacing_m(),
+        "spacing_m": sim.scene().cnn().grid().spacing_m(),
         "precision": std::any::type_name::<T>(),
-        "solver": "cg, reference kernels",
+        "threads": o.threads,
+        "solver": if fast { "cg, fast kernels" } else { "cg, reference kernels" },
         "iterations_per_tick": setup.iterations,
         "residual_ticks": residual_ticks,
         "residual_target": RESIDUAL_TARGET,
         "residual_tick_limit": limit,
         "residual_after_ticks": history,
+        "top_centre_m": press_point_m,
+        "tool_start_m": setup.path.sample(0.0).0,
         "step_load": {"force_n": [0.0, 0.0, -0.5], "cells": loaded},
         "compute_us": {"p50": p50, "p99": p99, "max": max, "mean": mean},
         "compute_cpu_us": cpu_us,
+        "compute_cpu_note": "CPU time of the whole process per tick (all threads, workers' spinning included)",
         "ticks": times.len(),
         "contact_ticks": contact_ticks,
         "max_force_n": max_force,
@@ -809,6 +893,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
 /// One row of the scaling table.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScalingRow {
+    /// `fast` or `reference` kernels.
+    pub kernel: String,
+    /// Threads.
+    pub threads: usize,
     /// Cells of the model.
     pub nodes: usize,
     /// Padded lattice nodes (what the per-node arrays span).
@@ -819,14 +907,18 @@ pub struct ScalingRow {
     pub tick_ms: f64,
     /// `tick_ms` per node (ns).
     pub ns_per_node: f64,
-    /// Median CPU time of one tick (ms); below `tick_ms` when other
-    /// processes took the core.
+    /// Median CPU time of the process over one tick (ms, all threads):
+    /// below `threads * tick_ms` when other processes took the cores.
     pub cpu_ms: f64,
     /// Timed ticks.
     pub repeats: usize,
 }
 
-fn scaling_case<T: Real>(max_nodes: usize, budget: usize, quick: bool) -> Result<Vec<ScalingRow>> {
+/// The largest model the reference kernels are timed on in the scaling
+/// case (they take seconds per tick beyond).
+const SCALING_REFERENCE_MAX: usize = 100_000;
+
+fn scaling_case(max_nodes: usize, budget: usize, quick: bool) -> Result<Vec<ScalingRow>> {
     let mut targets: Vec<usize> = [
         1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000, 10_000_000,
     ]
@@ -841,52 +933,68 @@ fn scaling_case<T: Real>(max_nodes: usize, budget: usize, quick: bool) -> Result
         max_iterations: budget,
         method: Method::Cg,
     };
+    let pool = Arc::new(Pool::new(2).context("worker pool")?);
     let mut rows = Vec::new();
     for n in targets {
         let h = phantom_spacing_for(n)?;
-        let mut cnn = phantom_network::<T>(h)?;
+        let mut cnn = phantom_network::<f32>(h)?;
         apply_step_load(&mut cnn)?;
         let nodes = cnn.cell_count();
         let dt = 1e-3;
-        // One untimed step, then the median of timed steps (fewer on
-        // large models, at least 3).
-        cnn.step(dt, &opts);
-        let repeats = if quick {
-            2
-        } else {
-            (2_000_000 / nodes).clamp(3, 50)
-        };
-        let mut times = Vec::with_capacity(repeats);
-        let mut cpu = Vec::with_capacity(repeats);
-        for _ in 0..repeats {
-            let (t, c) = (Instant::now(), thread_cpu_s());
-            let r = cnn.step(dt, &opts);
-            times.push(t.elapsed().as_secs_f64());
-            cpu.push(thread_cpu_s() - c);
-            std::hint::black_box(r);
+        let mut variants = vec![("fast", 1usize), ("fast", 2)];
+        if quick || nodes <= SCALING_REFERENCE_MAX {
+            variants.push(("reference", 1));
         }
-        let med = median(&mut times);
-        let cpu_med = median(&mut cpu);
-        progress(&format!(
-            "scaling: {nodes} nodes (h = {:.2} mm): {:.2} ms per tick, {:.0} ns per node",
-            h * 1e3,
-            med * 1e3,
-            med * 1e9 / nodes as f64
-        ));
-        rows.push(ScalingRow {
-            nodes,
-            lattice_nodes: cnn.lattice().len(),
-            spacing_m: h,
-            tick_ms: med * 1e3,
-            ns_per_node: med * 1e9 / nodes as f64,
-            cpu_ms: cpu_med * 1e3,
-            repeats,
-        });
+        for (kernel, threads) in variants {
+            cnn.set_fast(kernel == "fast");
+            cnn.set_executor(if threads == 1 {
+                ExecHandle::serial()
+            } else {
+                ExecHandle(pool.clone())
+            });
+            cnn.reset();
+            // One untimed step, then the median of timed steps (fewer on
+            // large models, at least 3).
+            cnn.step(dt, &opts);
+            let repeats = if quick {
+                2
+            } else {
+                (2_000_000 / nodes).clamp(3, 50)
+            };
+            let mut times = Vec::with_capacity(repeats);
+            let mut cpu = Vec::with_capacity(repeats);
+            for _ in 0..repeats {
+                let (t, c) = (Instant::now(), process_cpu_s());
+                let r = cnn.step(dt, &opts);
+                times.push(t.elapsed().as_secs_f64());
+                cpu.push(process_cpu_s() - c);
+                std::hint::black_box(r);
+            }
+            let med = median(&mut times);
+            let cpu_med = median(&mut cpu);
+            progress(&format!(
+                "scaling: {nodes} nodes (h = {:.2} mm), {kernel} kernels, {threads} thread(s): {:.2} ms per tick, {:.0} ns per node",
+                h * 1e3,
+                med * 1e3,
+                med * 1e9 / nodes as f64
+            ));
+            rows.push(ScalingRow {
+                kernel: kernel.into(),
+                threads,
+                nodes,
+                lattice_nodes: cnn.lattice().len(),
+                spacing_m: h,
+                tick_ms: med * 1e3,
+                ns_per_node: med * 1e9 / nodes as f64,
+                cpu_ms: cpu_med * 1e3,
+                repeats,
+            });
+        }
     }
     Ok(rows)
 }
 
-fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize, p: Precision) -> Result<()> {
+fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize) -> Result<()> {
     use plotters::prelude::*;
     if rows.is_empty() {
         bail!("--plot: the scaling case measured no model");
@@ -902,27 +1010,22 @@ fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize, p: Precision) -
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create folder {}", dir.display()))?;
     }
+    let xs = rows.iter().map(|r| r.nodes as f64);
     let (x0, x1) = (
-        rows.iter()
-            .map(|r| r.nodes as f64)
-            .fold(f64::INFINITY, f64::min)
-            / 1.5,
-        rows.iter().map(|r| r.nodes as f64).fold(0.0, f64::max) * 1.5,
+        xs.clone().fold(f64::INFINITY, f64::min) / 1.5,
+        xs.fold(0.0, f64::max) * 1.5,
     );
+    let ys = rows.iter().map(|r| r.tick_ms);
     let (y0, y1) = (
-        rows.iter().map(|r| r.tick_ms).fold(f64::INFINITY, f64::min) / 2.0,
-        rows.iter().map(|r| r.tick_ms).fold(0.0, f64::max) * 2.0,
+        ys.clone().fold(f64::INFINITY, f64::min).min(1.0) / 2.0,
+        ys.fold(0.0, f64::max).max(1.0) * 2.0,
     );
     let e = |x: &dyn std::fmt::Display| anyhow::anyhow!("plotting failed: {x}");
     {
         let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| e(&x))?;
-        let prec = match p {
-            Precision::F32 => "f32",
-            Precision::F64 => "f64",
-        };
         let title = format!(
-            "Tick cost against model size (dynamic step, {budget} CG iterations, {prec}, 1 thread)"
+            "One tick's physics against model size (dynamic step, {budget} CG iterations, f32)"
         );
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
@@ -933,8 +1036,8 @@ fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize, p: Precision) -
             .map_err(|x| e(&x))?;
         chart
             .configure_mesh()
-            .x_desc("nodes")
-            .y_desc("one tick's physics (ms)")
+            .x_desc("nodes (phantom liver)")
+            .y_desc("tick (ms, median)")
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
             .x_label_formatter(&|v| format!("{v:.0e}"))
@@ -947,34 +1050,53 @@ fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize, p: Precision) -
             })
             .draw()
             .map_err(|x| e(&x))?;
-        let blue = RGBColor(31, 119, 180);
-        let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.nodes as f64, r.tick_ms)).collect();
-        chart
-            .draw_series(LineSeries::new(pts.iter().copied(), blue.stroke_width(2)))
-            .map_err(|x| e(&x))?
-            .label("measured (median)")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(3))
-            });
-        chart
-            .draw_series(pts.iter().map(|&p| Circle::new(p, 5, blue.filled())))
-            .map_err(|x| e(&x))?;
-        // Linear reference through the largest model: cost = c * nodes.
-        let last = rows.last().expect("non-empty");
-        let c = last.tick_ms / last.nodes as f64;
-        let grey = RGBColor(127, 127, 127);
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(x0, c * x0), (x1, c * x1)],
-                8,
-                6,
-                grey.stroke_width(2),
-            ))
-            .map_err(|x| e(&x))?
-            .label("linear in nodes, through the largest model")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(3))
-            });
+        let series = [
+            ("fast", 2usize, RGBColor(31, 119, 180)),
+            ("fast", 1, RGBColor(44, 160, 44)),
+            ("reference", 1, RGBColor(255, 127, 14)),
+        ];
+        for (kernel, threads, color) in series {
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(|r| r.kernel == kernel && r.threads == threads)
+                .map(|r| (r.nodes as f64, r.tick_ms))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let label = format!(
+                "{kernel} kernels, {threads} thread{}",
+                if threads == 1 { "" } else { "s" }
+            );
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                .map_err(|x| e(&x))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3))
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                .map_err(|x| e(&x))?;
+            if kernel == "fast" && threads == 2 {
+                // Linear reference through the largest model: cost = c * nodes.
+                let &(xl, yl) = pts.last().expect("non-empty");
+                let c = yl / xl;
+                let grey = RGBColor(127, 127, 127);
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(x0, c * x0), (x1, c * x1)],
+                        8,
+                        6,
+                        grey.stroke_width(2),
+                    ))
+                    .map_err(|x| e(&x))?
+                    .label("linear in nodes (through the largest, 2 threads)")
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(3))
+                    });
+            }
+        }
         let red = RGBColor(214, 39, 40);
         chart
             .draw_series(LineSeries::new([(x0, 1.0), (x1, 1.0)], red.stroke_width(1)))
@@ -1116,14 +1238,22 @@ fn table(v: &Value) -> String {
         let _ = writeln!(s, "\nsweep (hex templates, f32, median of repeated sweeps)");
         let _ = writeln!(
             s,
-            "  {:<10} {:>8} {:>7} {:>16} {:>10} {:>8} {:>12}",
-            "kernel", "nodes", "threads", "M node-sweeps/s", "median ms", "cpu ms", "diff to ref"
+            "  {:<10} {:<9} {:>8} {:>7} {:>16} {:>10} {:>8} {:>12}",
+            "kernel",
+            "simd",
+            "nodes",
+            "threads",
+            "M node-sweeps/s",
+            "median ms",
+            "cpu ms",
+            "diff to ref"
         );
         for r in rows {
             let _ = writeln!(
                 s,
-                "  {:<10} {:>8} {:>7} {:>16.1} {:>10.3} {:>8.3} {:>12.1e}",
+                "  {:<10} {:<9} {:>8} {:>7} {:>16.1} {:>10.3} {:>8.3} {:>12.1e}",
                 t(&r["kernel"]),
+                t(&r["simd"]),
                 t(&r["nodes"]),
                 t(&r["threads"]),
                 f(&r["node_sweeps_per_s"]) / 1e6,
@@ -1138,10 +1268,12 @@ fn table(v: &Value) -> String {
         let c = &l["compute_us"];
         let _ = writeln!(
             s,
-            "\nliver: {} nodes ({}), {}, {} iterations per tick",
+            "\nliver: {} nodes ({}), {}, {}, {} thread(s), {} iterations per tick",
             l["nodes"],
-            l["source"].as_str().unwrap_or(""),
-            l["precision"].as_str().unwrap_or(""),
+            t(&l["source"]),
+            t(&l["precision"]),
+            t(&l["solver"]),
+            l["threads"],
             l["iterations_per_tick"]
         );
         let _ = writeln!(
@@ -1174,16 +1306,21 @@ fn table(v: &Value) -> String {
         );
     }
     if let Some(rows) = v["scaling"].as_array() {
-        let _ = writeln!(s, "\nscaling (one tick's physics, median)");
         let _ = writeln!(
             s,
-            "  {:>9} {:>10} {:>12} {:>12} {:>10}",
-            "nodes", "h (mm)", "tick ms", "ns per node", "cpu ms"
+            "\nscaling (one tick's physics: a dynamic step with the loop's CG budget, f32, median)"
+        );
+        let _ = writeln!(
+            s,
+            "  {:<10} {:>7} {:>9} {:>10} {:>12} {:>12} {:>10}",
+            "kernel", "threads", "nodes", "h (mm)", "tick ms", "ns per node", "cpu ms"
         );
         for r in rows {
             let _ = writeln!(
                 s,
-                "  {:>9} {:>10.2} {:>12.2} {:>12.0} {:>10.2}",
+                "  {:<10} {:>7} {:>9} {:>10.2} {:>12.2} {:>12.0} {:>10.2}",
+                t(&r["kernel"]),
+                t(&r["threads"]),
                 t(&r["nodes"]),
                 f(&r["spacing_m"]) * 1e3,
                 f(&r["tick_ms"]),

@@ -239,7 +239,14 @@ pub fn grid(sc: &Scenario) -> Result<Grid, ScenarioError> {
     let base = match &sc.domain {
         Domain::Box { min, cubes } => Grid::new_box(*min, h, *cubes, sc.material)
             .map_err(|e| src.error(&dk, e.to_string()))?,
-        Domain::Mesh { path, units } => mesh_grid(sc, path, units)?,
+        Domain::Mesh { path, units, scale } => mesh_grid(sc, path, units, *scale)?,
+        Domain::Phantom => {
+            let key = dk.key("builtin");
+            hapticell_mesh::phantom::try_liver(h)
+                .map_err(|e| src.error(&key, format!("cannot mesh the liver phantom: {e}")))?
+                .to_grid(vec![sc.material])
+                .map_err(|e| src.error(&key, e.to_string()))?
+        }
     };
     if sc.region_materials.is_empty() {
         return Ok(base);
@@ -299,20 +306,30 @@ fn shape_test(
 }
 
 /// The grid of a mesh domain (the voxelizer of hapticell-mesh).
-fn mesh_grid(sc: &Scenario, path: &std::path::Path, units: &str) -> Result<Grid, ScenarioError> {
+fn mesh_grid(
+    sc: &Scenario,
+    path: &std::path::Path,
+    units: &str,
+    scale: f64,
+) -> Result<Grid, ScenarioError> {
     let key = super::KeyPath::root("domain").key("mesh");
     let units = hapticell_mesh::Units::parse(units)
         .ok_or_else(|| sc.source.error(&key, format!("unknown unit `{units}`")))?;
-    let model = hapticell_mesh::voxelize_path(
-        path,
-        sc.spacing_m,
-        units,
-        &hapticell_mesh::VoxelizeOptions::default(),
-    )
-    .map_err(|e| {
+    let cannot = |e: hapticell_mesh::MeshError| {
         sc.source
             .error(&key, format!("cannot mesh {}: {e}", path.display()))
-    })?;
+    };
+    let opts = hapticell_mesh::VoxelizeOptions::default();
+    let model = if scale == 1.0 {
+        hapticell_mesh::voxelize_path(path, sc.spacing_m, units, &opts).map_err(cannot)?
+    } else {
+        // `[domain] scale`: the same as voxelize_path on scaled coordinates.
+        let mut mesh = hapticell_mesh::read_path(path, units).map_err(cannot)?;
+        mesh.scale(scale);
+        let mut m = hapticell_mesh::voxelize_mesh(&mesh, sc.spacing_m, &opts).map_err(cannot)?;
+        m.embed_surface(&mesh.surface()).map_err(cannot)?;
+        m
+    };
     model
         .to_grid(vec![sc.material])
         .map_err(|e| sc.source.error(&key, e.to_string()))

@@ -46,7 +46,12 @@ pub enum Domain {
         path: PathBuf,
         /// The unit of its coordinates.
         units: String,
+        /// A factor on the coordinates after `units` (1 by default).
+        scale: f64,
     },
+    /// The built-in liver phantom (`hapticell_mesh::phantom`, 20 x 15 x 8
+    /// cm), voxelized at the spacing.
+    Phantom,
 }
 
 /// A support: components held at zero.
@@ -302,7 +307,25 @@ impl Scenario {
                 format!("spacing must be a positive length in metres, got {h}"),
             ));
         }
+        if raw.domain.scale.is_some() && raw.domain.mesh.is_none() {
+            return Err(src.error(&dk.key("scale"), "`scale` applies to a `mesh`"));
+        }
+        if let Some(b) = &raw.domain.builtin {
+            if raw.domain.bbox.is_some() || raw.domain.mesh.is_some() {
+                return Err(src.error(&dk, "give one of `box`, `mesh` or `builtin`, not several"));
+            }
+            if raw.domain.units.is_some() {
+                return Err(src.error(&dk.key("units"), "`units` applies to a `mesh`"));
+            }
+            if b != "liver-phantom" {
+                return Err(src.error(
+                    &dk.key("builtin"),
+                    format!("unknown built-in model `{b}`; the one there is: `liver-phantom`"),
+                ));
+            }
+        }
         let domain = match (&raw.domain.bbox, &raw.domain.mesh) {
+            (None, None) if raw.domain.builtin.is_some() => Domain::Phantom,
             (Some(_), Some(_)) => {
                 return Err(src.error(&dk, "give either `box` or `mesh`, not both"));
             }
@@ -349,8 +372,15 @@ impl Scenario {
             (None, Some(m)) => {
                 let units = raw.domain.units.clone().unwrap_or_else(|| "m".into());
                 check_units(&src, &dk.key("units"), &units)?;
+                let scale = raw.domain.scale.unwrap_or(1.0);
+                if !(scale.is_finite() && scale > 0.0) {
+                    return Err(src.error(
+                        &dk.key("scale"),
+                        format!("scale must be a positive number, got {scale}"),
+                    ));
+                }
                 let path = resolve_file(&src, &base, &dk.key("mesh"), m, "mesh file")?;
-                Domain::Mesh { path, units }
+                Domain::Mesh { path, units, scale }
             }
         };
 

@@ -105,6 +105,11 @@ pub struct RawDomain {
     pub mesh: Option<String>,
     /// The unit of the mesh file's coordinates: m, cm or mm.
     pub units: Option<String>,
+    /// A factor applied to the mesh's coordinates after `units` (extension).
+    pub scale: Option<f64>,
+    /// A built-in model instead of a box or a mesh: `"liver-phantom"`
+    /// (extension).
+    pub builtin: Option<String>,
     /// Cube edge h (m).
     pub spacing: f64,
 }

@@ -1,0 +1,128 @@
+//! `hapticell bench` as users script it: `--quick --json` prints exactly one
+//! JSON object with the keys of issue 8, and bad options fail in one line.
+//! No speed is asserted here (the machine is shared); the numbers only have
+//! to be there and make sense.
+
+use std::process::{Command, Output};
+
+fn hapticell(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hapticell"))
+        .args(args)
+        .output()
+        .expect("run hapticell")
+}
+
+fn positive(v: &serde_json::Value, what: &str) -> f64 {
+    let x = v
+        .as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {v}"));
+    assert!(x.is_finite() && x > 0.0, "{what} = {x}");
+    x
+}
+
+#[test]
+fn quick_json_has_every_case() {
+    let dir = std::env::temp_dir().join(format!("hapticell-bench-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let png = dir.join("scaling.png");
+    let out = hapticell(&[
+        "bench",
+        "--quick",
+        "--json",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let mut it = serde_json::Deserializer::from_str(&stdout).into_iter::<serde_json::Value>();
+    let v = it.next().expect("a JSON value").expect("valid JSON");
+    assert!(it.next().is_none(), "more than one JSON value: {stdout}");
+
+    let sweep = v["sweep"].as_array().expect("sweep rows");
+    for threads in [1, 2] {
+        let row = sweep
+            .iter()
+            .find(|r| r["kernel"] == "reference" && r["threads"] == threads)
+            .unwrap_or_else(|| panic!("no reference row on {threads} threads: {sweep:?}"));
+        assert_eq!(row["nodes"], 16 * 16 * 8);
+        positive(&row["node_sweeps_per_s"], "node_sweeps_per_s");
+        // The split sweep computes the same numbers as the single one.
+        assert_eq!(row["max_diff_to_reference_m"], 0.0, "{row}");
+    }
+    assert!(
+        sweep
+            .iter()
+            .any(|r| r["kernel"] == "fast" && r["threads"] == 2),
+        "no fast row on 2 threads: {sweep:?}"
+    );
+    for row in sweep {
+        let d = row["max_diff_to_reference_m"].as_f64().unwrap();
+        assert!(d < 1e-9, "kernel {} differs by {d} m", row["kernel"]);
+    }
+
+    let liver = &v["liver"];
+    assert!(liver["nodes"].as_u64().unwrap() > 100);
+    let c = &liver["compute_us"];
+    let (p50, p99, max) = (
+        positive(&c["p50"], "p50"),
+        positive(&c["p99"], "p99"),
+        positive(&c["max"], "max"),
+    );
+    assert!(p50 <= p99 && p99 <= max, "{c}");
+    // The quick liver is small: the step load converges within the limit.
+    let k = liver["residual_ticks"].as_u64().expect("residual_ticks");
+    assert!((1..=200).contains(&k), "{k}");
+
+    let scaling = v["scaling"].as_array().expect("scaling rows");
+    for (kernel, threads) in [("fast", 1), ("fast", 2), ("reference", 1)] {
+        let sizes: Vec<u64> = scaling
+            .iter()
+            .filter(|r| r["kernel"] == kernel && r["threads"] == threads)
+            .map(|r| {
+                positive(&r["tick_ms"], "tick_ms");
+                r["nodes"].as_u64().unwrap()
+            })
+            .collect();
+        assert!(sizes.len() >= 2, "{kernel} x {threads}: {scaling:?}");
+        assert!(sizes.windows(2).all(|w| w[0] < w[1]), "{sizes:?}");
+    }
+    let bytes = std::fs::read(&png).expect("the scaling plot");
+    assert_eq!(&bytes[1..4], b"PNG");
+
+    let m = &v["memory"];
+    let nodes = m["nodes"].as_u64().unwrap();
+    assert!((5_000..=20_000).contains(&nodes), "{nodes}");
+    let peak = positive(&v["peak_rss_mb"], "peak_rss_mb");
+    assert_eq!(Some(peak), m["vm_hwm_mb"].as_f64());
+    assert!(peak < 1000.0, "{peak} MB for {nodes} nodes");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn only_and_table() {
+    let out = hapticell(&["bench", "--quick", "--only", "sweep"]);
+    assert!(out.status.success());
+    let s = String::from_utf8(out.stdout).unwrap();
+    assert!(s.contains("M node-sweeps/s"), "{s}");
+    assert!(!s.contains("memory:"), "{s}");
+}
+
+#[test]
+fn bad_options_fail_in_one_line() {
+    for args in [
+        &["bench", "--repeats", "0"][..],
+        &["bench", "--only", "nonsense"],
+        &["bench", "--plot", "x.jpg"],
+        &["bench", "--scenario", "no/such/file.toml"],
+    ] {
+        let out = hapticell(args);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(err.starts_with("error"), "{args:?}: {err}");
+    }
+}
