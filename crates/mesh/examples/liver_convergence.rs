@@ -20,6 +20,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use hapticell_core::exec::Serial;
+use hapticell_core::field::Field3;
 use hapticell_core::multigrid::{TickMethod, TickOptions, TickSolver, residual_ticks};
 use hapticell_core::{Cnn, CnnParams, Components, Material, Region};
 use hapticell_mesh::{Units, VoxelizeOptions, read_path, voxelize_mesh};
@@ -43,8 +45,10 @@ fn main() {
         t0.elapsed().as_secs_f64()
     );
     let force: Vec<_> = cnn.cells().map(|n| (n, cnn.force(n))).collect();
-    println!("| method | steps/tick | ticks to 1e-3 | work/tick (sweeps) | us/tick | setup s |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "| method | steps/tick | ticks to 1e-3 | work/tick (counted sweeps) | us/tick | us/sweep (same run) | tick/sweep (measured) | setup s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for (method, steps) in [
         (TickMethod::Jacobi, 4),
         (TickMethod::Chebyshev, 4),
@@ -73,13 +77,27 @@ fn main() {
             s.tick(&mut cnn);
         }
         let us = t.elapsed().as_secs_f64() * 1e6 / k as f64;
+        // The plain fast CNN sweep (one thread) right after, as the unit.
+        let sweep_us = {
+            let len = cnn.lattice().len();
+            let (mut u, mut out) = (Field3::<f32>::zeros(len), Field3::<f32>::zeros(len));
+            let fs = cnn.fast_sweep();
+            let n = 20;
+            let t = Instant::now();
+            for _ in 0..n {
+                fs.run(&u, &mut out, &Serial);
+                std::mem::swap(&mut u, &mut out);
+            }
+            t.elapsed().as_secs_f64() * 1e6 / n as f64
+        };
         println!(
-            "| {} | {steps} | {} | {:.2} | {us:.0} | {setup:.2} |",
+            "| {} | {steps} | {} | {:.2} | {us:.0} | {sweep_us:.0} | {:.2} | {setup:.2} |",
             method.name(),
             count
                 .ticks
                 .map_or(format!("> {max_ticks}"), |t| t.to_string()),
             count.work_per_tick,
+            us / sweep_us,
         );
         if let Some(h) = s.hierarchy() {
             eprintln!(
