@@ -47,8 +47,8 @@
 //! tool on the next tick, it is engaged with a new kick, released again:
 //! a limit cycle of engage / release every few ticks for as long as the
 //! tool holds still, the rendered force switching between 0 and the rate
-//! limit each time (seen: 2 cm liver, 5 cm/s press, a 3-tick cycle through
-//! the whole hold).
+//! limit each time (seen: a liver dome of 2 cm cells, 5 cm/s press, a
+//! 3-tick cycle through the whole hold).
 //!
 //! So a newly engaged cell is held for at least
 //! [`ContactSet::min_hold_ticks`] ticks (default 5). The count comes from
