@@ -409,6 +409,9 @@ impl<T: Real> Cnn<T> {
     /// and conjugate gradients does not apply. One iteration costs two
     /// operator applications. Same fixed point, same report.
     fn relax_bicgstab(&mut self, opts: &SolveOptions) -> SolveReport {
+        if let Some(c) = self.fast_f32() {
+            return c.relax_bicgstab_fast(opts);
+        }
         let reference = self.reference_norm();
         let Self {
             work,
@@ -872,6 +875,115 @@ impl Cnn<f32> {
             .sqrt()
     }
 
+    /// BiCGStab on the fast kernels: the same iteration as the reference
+    /// path, each kernel chunked on the network's executor.
+    fn relax_bicgstab_fast(&mut self, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm_fast();
+        let Self {
+            work,
+            state,
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
+            tpl,
+            effective,
+            lattice,
+            plan,
+            exec,
+            ..
+        } = self;
+        let exec = exec.get();
+        let op = Operator {
+            table: effective,
+            tpl,
+            offsets: &lattice.offsets,
+            cells: &lattice.cells,
+        };
+        let cells = &lattice.cells;
+        let u = &mut state.u;
+        if reference <= flush_floor::<f32>() || !reference.is_finite() {
+            for &p in cells {
+                let p = p as usize;
+                for a in 0..3 {
+                    if fixed[p] & (1 << a) == 0 {
+                        u.c[a][p] = 0.0;
+                    }
+                }
+            }
+            return SolveReport {
+                iterations: 0,
+                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
+                converged: reference.is_finite(),
+                saturated: 0,
+            };
+        }
+        let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+        let mut rel = rr.sqrt() / reference;
+        let mut it = 0;
+        let mut restarts = 0;
+        let pre = |r: &Field3<f32>, z: &mut Field3<f32>| {
+            plan.precondition(tpl, block_inv, diag_inv, fixed, r, z, exec)
+        };
+        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
+            restarts += 1;
+            work.rhat.copy_from(&work.r);
+            work.p.fill_zero();
+            work.v.fill_zero();
+            let (mut rho, mut alpha, mut omega) = (1.0f64, 1.0f64, 1.0f64);
+            while it < opts.max_iterations {
+                it += 1;
+                let rho_new = plan.dot(&work.rhat, &work.r, exec);
+                if rho_new == 0.0 || !rho_new.is_finite() {
+                    break;
+                }
+                let beta = (rho_new / rho) * (alpha / omega);
+                rho = rho_new;
+                // p = r + beta (p - omega v)
+                plan.axpy(-omega as f32, &work.v, &mut work.p, exec);
+                plan.xpby(&work.r, beta as f32, &mut work.p, exec);
+                pre(&work.p, &mut work.y);
+                plan.apply_masked(&op, fixed, &work.y, &mut work.v, exec);
+                let rv = plan.dot(&work.rhat, &work.v, exec);
+                if rv == 0.0 || !rv.is_finite() {
+                    break;
+                }
+                alpha = rho / rv;
+                plan.axpy(alpha as f32, &work.y, u, exec);
+                plan.axpy(-alpha as f32, &work.v, &mut work.r, exec);
+                rel = plan.dot(&work.r, &work.r, exec).sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() {
+                    break;
+                }
+                pre(&work.r, &mut work.z);
+                plan.apply_masked(&op, fixed, &work.z, &mut work.q, exec);
+                let tt = plan.dot(&work.q, &work.q, exec);
+                if tt == 0.0 || !tt.is_finite() {
+                    break;
+                }
+                omega = plan.dot(&work.q, &work.r, exec) / tt;
+                plan.axpy(omega as f32, &work.z, u, exec);
+                plan.axpy(-omega as f32, &work.q, &mut work.r, exec);
+                rel = plan.dot(&work.r, &work.r, exec).sqrt() / reference;
+                if rel <= opts.tolerance || !rel.is_finite() || omega == 0.0 {
+                    break;
+                }
+            }
+            let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+            rel = rr.sqrt() / reference;
+            // A breakdown restarts from the true residual.
+            if !rel.is_finite() {
+                break;
+            }
+        }
+        let saturated = self.saturate();
+        SolveReport {
+            iterations: it,
+            relative_residual: rel,
+            converged: rel <= opts.tolerance,
+            saturated,
+        }
+    }
     /// Conjugate gradients on the fast kernels: the same iteration as the
     /// reference path, with three chunked passes per iteration (`q = K p`
     /// with `p . q`; the updates of `u`, `r`, `z` with `r . r` and `r . z`;

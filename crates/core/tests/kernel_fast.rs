@@ -562,3 +562,36 @@ fn a_faulty_executor_panics_instead_of_aliasing_outputs() {
     }));
     assert!(r.is_err());
 }
+
+#[test]
+fn bicgstab_on_fd_templates_agrees_with_the_reference_path() {
+    use hapticell_core::{SolveOptions, TemplateKind};
+    let grid = Grid::new_box([0.0; 3], 0.005, [14, 8, 6], Material::liver()).unwrap();
+    let params = CnnParams {
+        templates: TemplateKind::Fd,
+        ..CnnParams::default()
+    };
+    let mut a = Cnn::<f32>::new(grid, params).unwrap();
+    for c in a.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, 1e-9],
+    }) {
+        a.fix(c, Components::ALL, [0.0; 3]);
+    }
+    let top = a.nearest_cell([0.035, 0.02, 0.03]).unwrap();
+    a.set_force(top, [0.0, 0.0, -1.0]);
+    let mut b = a.clone();
+    b.set_fast(false);
+    let opts = SolveOptions {
+        tolerance: 1e-5,
+        max_iterations: 2000,
+        ..SolveOptions::default()
+    };
+    let (ra, rb) = (a.solve_static(&opts), b.solve_static(&opts));
+    assert!(ra.converged && rb.converged, "{ra:?} {rb:?}");
+    let (x, y) = (a.displacement(top), b.displacement(top));
+    assert!(y[2] < 0.0);
+    for c in 0..3 {
+        assert!((x[c] - y[c]).abs() <= 1e-3 * y[2].abs(), "{x:?} vs {y:?}");
+    }
+}

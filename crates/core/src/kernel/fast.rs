@@ -1238,6 +1238,27 @@ impl Plan {
         })
     }
 
+    /// `y += alpha x` on the plan's cells (as
+    /// [`reference::axpy`](super::reference::axpy)).
+    pub fn axpy(&self, alpha: f32, x: &Field3<f32>, y: &mut Field3<f32>, exec: &dyn Executor) {
+        let share = FieldShare::new(y);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let yo = unsafe { share.range(nr.start, nr.end) };
+            for run in self.chunk_runs(i) {
+                let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
+                for a in 0..3 {
+                    let ys = &mut yo.c[a][lo - nr.start..hi - nr.start];
+                    for (yv, xv) in ys.iter_mut().zip(&x.c[a][lo..hi]) {
+                        *yv += alpha * *xv;
+                    }
+                }
+            }
+            0.0
+        });
+    }
+
     /// `p = z + beta p` on the plan's cells (as [`reference::xpby`](super::reference::xpby)).
     pub fn xpby(&self, z: &Field3<f32>, beta: f32, p: &mut Field3<f32>, exec: &dyn Executor) {
         let share = FieldShare::new(p);
