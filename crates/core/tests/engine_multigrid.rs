@@ -351,6 +351,21 @@ fn f32_methods_compared_on_a_box() {
         assert!(s.relative_residual(&mut cnn) < 1e-3);
         ticks.push(t);
     }
+    // MG-CG with the recursive residual carried between ticks (one
+    // application less per tick) on the same step load.
+    let mut cnn = model::<f32>([16, 16, 8]);
+    let opts = TickOptions {
+        recompute_residual: false,
+        ..TickOptions::method(TickMethod::MgCg)
+    };
+    let mut s = TickSolver::new(&mut cnn, opts).unwrap();
+    let lean = residual_ticks(&mut cnn, &mut s, 1e-3, 100);
+    eprintln!(
+        "MgCg, recursive residual: {:?} ticks, {:.2} sweeps/tick",
+        lean.ticks, lean.work_per_tick
+    );
+    assert!(lean.ticks.unwrap() <= ticks[3] + 1);
+    assert!(lean.work_per_tick < 4.0);
     // Chebyshev beats Jacobi, multigrid beats both, MG-CG beats V-cycles.
     assert!(ticks[1] * 4 < ticks[0], "{ticks:?}");
     assert!(ticks[2] < ticks[1], "{ticks:?}");

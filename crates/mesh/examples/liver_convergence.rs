@@ -49,20 +49,25 @@ fn main() {
         "| method | steps/tick | ticks to 1e-3 | work/tick (counted sweeps) | us/tick | us/sweep (same run) | tick/sweep (measured) | setup s |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for (method, steps) in [
-        (TickMethod::Jacobi, 4),
-        (TickMethod::Chebyshev, 4),
-        (TickMethod::VCycle, 1),
-        (TickMethod::MgCg, 1),
-        (TickMethod::Chebyshev, 2),
-        (TickMethod::VCycle, 2),
+    // (method, steps per tick, recompute the residual every tick)
+    for (method, steps, recompute) in [
+        (TickMethod::Jacobi, 4, true),
+        (TickMethod::Chebyshev, 4, true),
+        (TickMethod::VCycle, 1, true),
+        (TickMethod::MgCg, 1, true),
+        (TickMethod::MgCg, 1, false),
+        (TickMethod::Chebyshev, 2, true),
+        (TickMethod::VCycle, 2, true),
     ] {
         // Fresh start: at rest, then the step load.
         cnn.reset();
         cnn.clear_forces();
         let t = Instant::now();
-        let mut s = TickSolver::new(&mut cnn, TickOptions::method(method).with_steps(steps))
-            .expect("solver");
+        let opts = TickOptions {
+            recompute_residual: recompute,
+            ..TickOptions::method(method).with_steps(steps)
+        };
+        let mut s = TickSolver::new(&mut cnn, opts).expect("solver");
         let setup = t.elapsed().as_secs_f64();
         for &(n, f) in &force {
             cnn.set_force(n, f);
@@ -91,8 +96,9 @@ fn main() {
             t.elapsed().as_secs_f64() * 1e6 / n as f64
         };
         println!(
-            "| {} | {steps} | {} | {:.2} | {us:.0} | {sweep_us:.0} | {:.2} | {setup:.2} |",
+            "| {}{} | {steps} | {} | {:.2} | {us:.0} | {sweep_us:.0} | {:.2} | {setup:.2} |",
             method.name(),
+            if recompute { "" } else { " (recursive r)" },
             count
                 .ticks
                 .map_or(format!("> {max_ticks}"), |t| t.to_string()),

@@ -180,6 +180,26 @@ impl<'a, T: Real> View<'a, T> {
         }
         kernel::apply_masked(&self.op, self.fixed, x, out);
     }
+    /// `sum x . y` over the cells, in f64 (the fast kernels' chunked
+    /// reduction for f32).
+    #[inline]
+    pub(crate) fn dot(&self, x: &Field3<T>, y: &Field3<T>) -> f64 {
+        if let (Some((plan, _)), Some(x), Some(y)) = (self.fast(), f32_ref(x), f32_ref(y)) {
+            return plan.dot(x, y, self.exec);
+        }
+        kernel::dot(self.op.cells, x, y)
+    }
+    /// `out = A x` (masked rows) and `x . out`, in one pass on the fast
+    /// path.
+    #[inline]
+    pub(crate) fn apply_dot(&self, x: &Field3<T>, out: &mut Field3<T>) -> f64 {
+        if let (Some((plan, op)), Some(x)) = (self.fast(), f32_ref(x)) {
+            let out = f32_mut(out).expect("same type as x");
+            return plan.apply_dot(&op, self.fixed, x, out, self.exec);
+        }
+        kernel::apply_masked(&self.op, self.fixed, x, out);
+        kernel::dot(self.op.cells, x, out)
+    }
     /// Number of cells.
     pub(crate) fn cells(&self) -> usize {
         self.op.cells.len()

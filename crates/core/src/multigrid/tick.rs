@@ -84,6 +84,13 @@ pub struct TickOptions {
     pub hierarchy: HierarchyOptions,
     /// Lanczos steps for the spectral bounds of Jacobi and Chebyshev.
     pub lanczos_steps: usize,
+    /// MG-CG: recompute the true residual `f - K u` at the start of every
+    /// tick (`true`, the default: loads and constraints may change between
+    /// ticks). With `false` the recursive residual of the last step is
+    /// carried over, which saves one fine application per tick; the caller
+    /// must then call [`TickSolver::restart`] whenever a load or a
+    /// constraint changes (the next tick recomputes the residual).
+    pub recompute_residual: bool,
 }
 
 impl TickOptions {
@@ -94,6 +101,7 @@ impl TickOptions {
             steps_per_tick: 1,
             hierarchy: HierarchyOptions::default(),
             lanczos_steps: 80,
+            recompute_residual: true,
         }
     }
     /// The same options with `k` steps per tick.
@@ -217,7 +225,8 @@ impl<T: Real> TickSolver<T> {
     }
 
     /// Forgets the momentum of Chebyshev and the conjugate direction of
-    /// MG-CG (the next tick starts afresh from the current displacement).
+    /// MG-CG (the next tick starts afresh from the current displacement and
+    /// recomputes the residual).
     pub fn restart(&mut self) {
         self.cheb.rho = None;
         self.rz_old = None;
@@ -230,7 +239,8 @@ impl<T: Real> TickSolver<T> {
         match self.opts.method {
             TickMethod::Jacobi | TickMethod::Chebyshev => k,
             TickMethod::VCycle => k * (1.0 + v),
-            TickMethod::MgCg => 1.0 + k * (1.0 + v),
+            TickMethod::MgCg if self.opts.recompute_residual => 1.0 + k * (1.0 + v),
+            TickMethod::MgCg => k * (1.0 + v),
         }
     }
 
@@ -295,9 +305,13 @@ impl<T: Real> TickSolver<T> {
             }
             TickMethod::MgCg => {
                 let h = self.hierarchy.as_mut().expect("built in new");
-                let rr = v.residual(f, u, &mut self.r);
-                count.cell_applies += fine_cells;
-                start = rr.sqrt();
+                if self.opts.recompute_residual || self.rz_old.is_none() {
+                    let rr = v.residual(f, u, &mut self.r);
+                    count.cell_applies += fine_cells;
+                    start = rr.sqrt();
+                } else {
+                    start = v.dot(&self.r, &self.r).sqrt();
+                }
                 for _ in 0..k {
                     vcycle_fine(
                         h,
@@ -309,10 +323,10 @@ impl<T: Real> TickSolver<T> {
                         &mut count,
                     );
                     let z = &self.x;
-                    let rz = kernel::dot(cells, &self.r, z);
+                    let rz = v.dot(&self.r, z);
                     let beta = match self.rz_old {
                         Some(old) if old > 0.0 => {
-                            let zr_old = kernel::dot(cells, z, &self.r_old);
+                            let zr_old = v.dot(z, &self.r_old);
                             ((rz - zr_old) / old).max(0.0)
                         }
                         _ => 0.0,
@@ -330,10 +344,9 @@ impl<T: Real> TickSolver<T> {
                             };
                         }
                     }
-                    v.apply(&self.p, &mut self.q);
+                    let pq = v.apply_dot(&self.p, &mut self.q);
                     count.cell_applies += fine_cells;
-                    let pq = kernel::dot(cells, &self.p, &self.q);
-                    let rp = kernel::dot(cells, &self.r, &self.p);
+                    let rp = v.dot(&self.r, &self.p);
                     if !(pq > 0.0 && pq.is_finite() && rp.is_finite()) {
                         // Converged to round-off, or broke down: start afresh.
                         self.rz_old = None;
