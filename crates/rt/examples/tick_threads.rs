@@ -1,7 +1,8 @@
 //! Tick cost of the haptic scene on a ~50,000-node f32 box: the reference
 //! kernels, the fast kernels on one thread and on the worker pool with two.
 //!
-//! `cargo run --release -p hapticell-rt --example tick_threads [TICKS]`
+//! `cargo run --release -p hapticell-rt --example tick_threads [TICKS [CASE]]`
+//! (`CASE`: `reference`, `fast1` or `fast2`; all three by default)
 //!
 //! Prints the median, p99 and max wall time of a tick (collision, contact,
 //! one implicit step with up to 25 CG iterations, force) for each case,
@@ -40,12 +41,16 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(300);
+    let only = std::env::args().nth(2);
     println!("load before: {}", load().trim());
-    for (name, threads, fast) in [
-        ("reference, 1 thread", 1, false),
-        ("fast, 1 thread", 1, true),
-        ("fast, 2 threads", 2, true),
+    for (key, name, threads, fast) in [
+        ("reference", "reference, 1 thread", 1, false),
+        ("fast1", "fast, 1 thread", 1, true),
+        ("fast2", "fast, 2 threads", 2, true),
     ] {
+        if only.as_deref().is_some_and(|o| o != key) {
+            continue;
+        }
         let mut s = scene(threads, fast);
         let top = 0.088;
         let mut us = Vec::with_capacity(ticks);

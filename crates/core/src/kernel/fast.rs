@@ -1198,43 +1198,28 @@ impl Plan {
         reduce2(self, exec, &|i| {
             let nr = self.chunk_nodes(i);
             // SAFETY: chunks cover disjoint node ranges, one task each.
-            let (uo, ro, mut zo) = unsafe {
+            let (uo, ro, zo) = unsafe {
                 (
                     us.range(nr.start, nr.end),
                     rs.range(nr.start, nr.end),
                     zs.range(nr.start, nr.end),
                 )
             };
-            let base = nr.start;
-            let (mut rr, mut rz) = (0.0f64, 0.0f64);
-            for run in self.chunk_runs(i) {
-                let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
-                let (ql, qh) = (lo - base, hi - base);
-                for a in 0..3 {
-                    for (uv, pv) in uo.c[a][ql..qh].iter_mut().zip(&p.c[a][lo..hi]) {
-                        *uv += alpha * *pv;
-                    }
-                    for (rv, qv) in ro.c[a][ql..qh].iter_mut().zip(&q.c[a][lo..hi]) {
-                        *rv -= alpha * *qv;
-                    }
-                }
-                let t = tpl[lo] as usize;
-                precondition_view(lo..hi, &block_inv[t], &diag_inv[t], fixed, &ro, &mut zo);
-                let mut acc = [0.0f64; 8];
-                let mut acz = [0.0f64; 8];
-                for a in 0..3 {
-                    let rs = &ro.c[a][ql..qh];
-                    let zs = &zo.c[a][ql..qh];
-                    for (k, (rv, zv)) in rs.iter().zip(zs).enumerate() {
-                        let (rv, zv) = (*rv as f64, *zv as f64);
-                        acc[k % 8] += rv * rv;
-                        acz[k % 8] += rv * zv;
-                    }
-                }
-                rr += acc.iter().sum::<f64>();
-                rz += acz.iter().sum::<f64>();
-            }
-            (rr, rz)
+            let mut c = CgChunk {
+                runs: self.chunk_runs(i),
+                base: nr.start,
+                tpl,
+                block_inv,
+                diag_inv,
+                fixed,
+                alpha,
+                p,
+                q,
+                u: uo,
+                r: ro,
+                z: zo,
+            };
+            cg_chunk(self.level, &mut c)
         })
     }
 
@@ -1280,6 +1265,121 @@ impl Plan {
     }
 }
 
+/// The arguments of one chunk of [`Plan::cg_update`].
+struct CgChunk<'a, 'b> {
+    runs: &'a [Run],
+    base: usize,
+    tpl: &'a [u32],
+    block_inv: &'a [[f32; 9]],
+    diag_inv: &'a [[f32; 3]],
+    fixed: &'a [Mask],
+    alpha: f32,
+    p: &'a Field3<f32>,
+    q: &'a Field3<f32>,
+    u: FieldSliceMut<'b, f32>,
+    r: FieldSliceMut<'b, f32>,
+    z: FieldSliceMut<'b, f32>,
+}
+
+/// One chunk of [`Plan::cg_update`] at `level`.
+fn cg_chunk(level: Level, c: &mut CgChunk<'_, '_>) -> (f64, f64) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            fn go(c: &mut CgChunk<'_, '_>) -> (f64, f64) {
+                cg_body::<16>(c)
+            }
+            // SAFETY: a plan only holds a level this CPU supports.
+            unsafe { go(c) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => {
+            #[target_feature(enable = "avx2,fma")]
+            fn go(c: &mut CgChunk<'_, '_>) -> (f64, f64) {
+                cg_body::<8>(c)
+            }
+            // SAFETY: as above.
+            unsafe { go(c) }
+        }
+        _ => cg_body::<4>(c),
+    }
+}
+
+/// The CG update over a chunk's runs, `W` nodes at a time (the
+/// element-wise arithmetic of the reference, the masks as bit masks), the
+/// rest of each run node by node.
+#[inline(always)]
+fn cg_body<const W: usize>(c: &mut CgChunk<'_, '_>) -> (f64, f64) {
+    let (mut rr, mut rz) = (0.0f64, 0.0f64);
+    for run in c.runs {
+        let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
+        // W lanes, then 4 (the run's tail), then node by node.
+        let mut k = lo;
+        while k + W <= hi {
+            cg_lanes::<W>(c, k, &mut rr, &mut rz);
+            k += W;
+        }
+        while k + 4 <= hi {
+            cg_lanes::<4>(c, k, &mut rr, &mut rz);
+            k += 4;
+        }
+        let t = c.tpl[lo] as usize;
+        let (bi, d) = (&c.block_inv[t], &c.diag_inv[t]);
+        let alpha = c.alpha;
+        for k in k..hi {
+            let q0 = k - c.base;
+            let mut rv = [0.0f32; 3];
+            for a in 0..3 {
+                c.u.c[a][q0] += alpha * c.p.c[a][k];
+                c.r.c[a][q0] -= alpha * c.q.c[a][k];
+                rv[a] = c.r.c[a][q0];
+            }
+            let zv = precondition_one(c.fixed[k], bi, d, rv);
+            for a in 0..3 {
+                c.z.c[a][q0] = zv[a];
+                rr += rv[a] as f64 * rv[a] as f64;
+                rz += rv[a] as f64 * zv[a] as f64;
+            }
+        }
+    }
+    (rr, rz)
+}
+
+/// The CG update at nodes `k .. k + W` (one run, so one template).
+#[inline(always)]
+fn cg_lanes<const W: usize>(c: &mut CgChunk<'_, '_>, k: usize, rr: &mut f64, rz: &mut f64) {
+    let alpha = c.alpha;
+    let t = c.tpl[k] as usize;
+    let (bi, d) = (&c.block_inv[t], &c.diag_inv[t]);
+    let q0 = k - c.base;
+    let mut rv = [[0.0f32; W]; 3];
+    for a in 0..3 {
+        let us = &mut c.u.c[a][q0..q0 + W];
+        let ps = &c.p.c[a][k..k + W];
+        for l in 0..W {
+            us[l] += alpha * ps[l];
+        }
+        let rs = &mut c.r.c[a][q0..q0 + W];
+        let qs = &c.q.c[a][k..k + W];
+        for l in 0..W {
+            rs[l] -= alpha * qs[l];
+            rv[a][l] = rs[l];
+        }
+    }
+    let (free, none) = masks::<W>(c.fixed, k);
+    let mut zv = [[0.0f32; W]; 3];
+    for a in 0..3 {
+        for l in 0..W {
+            let full = bi[3 * a] * rv[0][l] + bi[3 * a + 1] * rv[1][l] + bi[3 * a + 2] * rv[2][l];
+            zv[a][l] = pick(full, keep(d[a] * rv[a][l], free[a][l]), none[l]);
+        }
+        c.z.c[a][q0..q0 + W].copy_from_slice(&zv[a]);
+    }
+    *rr += sum_sq(&rv, 0);
+    *rz += sum_dot(&rv, &zv, 0);
+}
+
 /// `z = D^-1 r` on one run (one template), reading `r` from a whole field.
 fn precondition_run(
     nodes: Range<usize>,
@@ -1295,27 +1395,6 @@ fn precondition_run(
         let zv = precondition_one(fixed[p], bi, d, rv);
         for a in 0..3 {
             z.c[a][p - base] = zv[a];
-        }
-    }
-}
-
-/// `z = D^-1 r` on one run, reading `r` from a range view.
-fn precondition_view(
-    nodes: Range<usize>,
-    bi: &[f32; 9],
-    d: &[f32; 3],
-    fixed: &[Mask],
-    r: &FieldSliceMut<'_, f32>,
-    z: &mut FieldSliceMut<'_, f32>,
-) {
-    let base = z.base;
-    debug_assert_eq!(base, r.base);
-    for p in nodes {
-        let q = p - base;
-        let rv = [r.c[0][q], r.c[1][q], r.c[2][q]];
-        let zv = precondition_one(fixed[p], bi, d, rv);
-        for a in 0..3 {
-            z.c[a][q] = zv[a];
         }
     }
 }
