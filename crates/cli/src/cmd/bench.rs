@@ -32,6 +32,7 @@ use hapticell_core::exec::{ExecHandle, Executor, Serial};
 use hapticell_core::haptics::{HapticScene, SceneConfig};
 use hapticell_core::kernel::fast::Level;
 use hapticell_core::kernel::{self, Sweep};
+use hapticell_core::multigrid::{TickMethod, TickOptions, TickSolver, residual_ticks};
 use hapticell_core::{
     Cnn, CnnParams, Components, Field3, Grid, Material, Method, NodeId, Real, Region, SolveOptions,
 };
@@ -123,7 +124,7 @@ pub struct BenchArgs {
     /// The liver case's scenario: its model, supports and tool path, as
     /// `hapticell run` builds them (default
     /// scenarios/bench/liver-smooth-1khz.toml when it exists, else the
-    /// built-in phantom at 3.1 mm, about 50,000 nodes).
+    /// built-in phantom at 3 mm, about 51,000 nodes).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
 
@@ -306,7 +307,7 @@ pub const DEFAULT_SCENARIO: &str = "scenarios/bench/liver-smooth-1khz.toml";
 
 /// The phantom spacing (m) of the liver case without a scenario: about
 /// 50,000 nodes.
-const PHANTOM_SPACING_M: f64 = 0.0031;
+const PHANTOM_SPACING_M: f64 = 0.0030;
 
 /// The relative static residual of the residual-ticks measurement.
 const RESIDUAL_TARGET: f64 = 1e-3;
@@ -721,7 +722,7 @@ fn liver_setup<T: Real>(o: &LiverOptions) -> Result<LiverSetup<T>> {
         };
         let path =
             Trajectory::from_keyframes(&tool.item.path).context("the scenario's tool path")?;
-        let cnn = convert::<T>(&model.cnn)?;
+        let cnn = super::run::to_precision::<T>(&model.cnn)?;
         return Ok(LiverSetup {
             cnn,
             source: p.display().to_string(),
@@ -747,30 +748,6 @@ fn liver_setup<T: Real>(o: &LiverOptions) -> Result<LiverSetup<T>> {
     })
 }
 
-/// The scenario's f64 network in precision `T`: rebuilt from its grid with
-/// the same constraints and loads (the scenario builder makes f64).
-fn convert<T: Real>(src: &Cnn<f64>) -> Result<Cnn<T>> {
-    let mut cnn = Cnn::<T>::new(
-        src.grid().clone(),
-        CnnParams {
-            templates: src.templates().kind,
-            displacement_scale_m: Some(src.displacement_scale_m()),
-        },
-    )
-    .context("network")?;
-    for n in src.cells() {
-        let c = src.fixed(n);
-        if c != Components::NONE {
-            cnn.fix(n, c, src.displacement(n));
-        }
-        let f = src.force(n);
-        if f != [0.0; 3] {
-            cnn.set_force(n, f);
-        }
-    }
-    Ok(cnn)
-}
-
 fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     progress("liver: building the model");
     let t_build = Instant::now();
@@ -791,14 +768,14 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         method: Method::Cg,
     };
     let limit = o.residual_limit;
-    let mut residual_ticks = None;
+    let mut cg_ticks = None;
     let mut history = Vec::new();
     let t_res = Instant::now();
     for tick in 1..=limit {
         let r = rcnn.solve_static(&opts);
         history.push(r.relative_residual);
         if r.relative_residual < RESIDUAL_TARGET {
-            residual_ticks = Some(tick);
+            cg_ticks = Some(tick);
             break;
         }
         if t_res.elapsed().as_secs_f64() > 120.0 {
@@ -807,9 +784,52 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     }
     progress(&format!(
         "liver: residual below {RESIDUAL_TARGET:e} after {} ticks",
-        residual_ticks.map_or(format!("more than {}", history.len()), |t| t.to_string())
+        cg_ticks.map_or(format!("more than {}", history.len()), |t| t.to_string())
     ));
     drop(rcnn);
+
+    // 1b. The same with the tick-budgeted multigrid solver (conjugate
+    // gradients preconditioned by one V-cycle per tick), and its tick time.
+    let mut mcnn = setup.cnn.clone();
+    mcnn.reset();
+    mcnn.clear_forces();
+    let mut mg = TickSolver::new(&mut mcnn, TickOptions::method(TickMethod::MgCg))
+        .map_err(|e| anyhow::anyhow!("multigrid: {e}"))?;
+    apply_step_load(&mut mcnn)?;
+    let count = residual_ticks(&mut mcnn, &mut mg, RESIDUAL_TARGET, limit);
+    progress(&format!(
+        "liver: multigrid (mg-cg): residual below {RESIDUAL_TARGET:e} after {} ticks",
+        count
+            .ticks
+            .map_or(format!("more than {limit}"), |t| t.to_string())
+    ));
+    mcnn.reset();
+    mg.restart();
+    let mg_ticks = if o.quick { 20 } else { 200 };
+    let mut mg_times = Vec::with_capacity(mg_ticks);
+    for _ in 0..mg_ticks {
+        let t = Instant::now();
+        let r = mg.tick(&mut mcnn);
+        mg_times.push(t.elapsed().as_secs_f64() * 1e6);
+        std::hint::black_box(r);
+    }
+    mg_times.sort_by(f64::total_cmp);
+    let multigrid = json!({
+        "method": "mg-cg (CG preconditioned by one V-cycle, 1 step per tick)",
+        "residual_ticks": count.ticks,
+        "residual_history": count.history,
+        "work_per_tick_sweeps": count.work_per_tick,
+        "levels_cells": mg.hierarchy().map(|h| h.level_cells()),
+        "tick_us": {
+            "p50": quantile(&mg_times, 0.5),
+            "p99": quantile(&mg_times, 0.99),
+            "max": mg_times.last().copied(),
+        },
+        "ticks_timed": mg_ticks,
+        "threads": 1,
+    });
+    drop(mcnn);
+    drop(mg);
 
     // 2. Tick compute over the scenario's press, compressed into `ticks`.
     let mut cfg = SceneConfig::new(setup.tool_radius_m);
@@ -870,10 +890,13 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "threads": o.threads,
         "solver": if fast { "cg, fast kernels" } else { "cg, reference kernels" },
         "iterations_per_tick": setup.iterations,
-        "residual_ticks": residual_ticks,
+        "residual_ticks": count.ticks,
+        "residual_ticks_solver": "multigrid mg-cg (hapticell_core::multigrid::residual_ticks)",
         "residual_target": RESIDUAL_TARGET,
         "residual_tick_limit": limit,
-        "residual_after_ticks": history,
+        "multigrid": multigrid,
+        "residual_ticks_cg": cg_ticks,
+        "residual_after_ticks_cg": history,
         "top_centre_m": press_point_m,
         "tool_start_m": setup.path.sample(0.0).0,
         "step_load": {"force_n": [0.0, 0.0, -0.5], "cells": loaded},
@@ -1293,16 +1316,25 @@ fn table(v: &Value) -> String {
             f(&cc["p99"]),
             f(&cc["max"])
         );
-        let rt = match l["residual_ticks"].as_u64() {
+        let ticks = |k: &Value| match k.as_u64() {
             Some(t) => t.to_string(),
-            None => format!(
-                "not within {} ticks",
-                l["residual_after_ticks"].as_array().map_or(0, |a| a.len())
-            ),
+            None => format!("not within {} ticks", l["residual_tick_limit"]),
         };
+        let mg = &l["multigrid"];
         let _ = writeln!(
             s,
-            "  residual ticks (static relative residual < 1e-3): {rt}"
+            "  residual ticks (static relative residual < 1e-3 after a step load): multigrid {}, cg ({} iterations per tick) {}",
+            ticks(&l["residual_ticks"]),
+            l["iterations_per_tick"],
+            ticks(&l["residual_ticks_cg"])
+        );
+        let _ = writeln!(
+            s,
+            "  multigrid tick us (1 thread): p50 {:.0}  p99 {:.0}  max {:.0}  ({:.1} sweep equivalents per tick)",
+            f(&mg["tick_us"]["p50"]),
+            f(&mg["tick_us"]["p99"]),
+            f(&mg["tick_us"]["max"]),
+            f(&mg["work_per_tick_sweeps"])
         );
     }
     if let Some(rows) = v["scaling"].as_array() {

@@ -93,6 +93,16 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 150.0, value_name = "US")]
     pub spin_us: f64,
 
+    /// Threads of the tick's solve: the haptic thread and N-1 persistent
+    /// workers (1 to 64; default 1).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub threads: usize,
+
+    /// Working precision of the network: `f32` (default; the fast SIMD
+    /// kernels) or `f64` (the reference kernels).
+    #[arg(long, default_value = "f32", value_name = "P")]
+    pub precision: String,
+
     /// Do not ask for real-time priority (SCHED_FIFO) or lock memory.
     #[arg(long)]
     pub no_rt: bool,
@@ -130,13 +140,53 @@ pub fn make_scene<T: Real>(
     offset_m: [f64; 3],
     label: &str,
 ) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
+    make_scene_on(cnn, radius_m, device, iterations, offset_m, label, 1)
+}
+
+/// The network of a scenario (built in f64) in precision `T`: rebuilt from
+/// its grid with the same templates, displacement scale, constraints,
+/// prescribed values and forces.
+pub fn to_precision<T: Real>(src: &Cnn<f64>) -> Result<Cnn<T>> {
+    let mut cnn = Cnn::<T>::new(
+        src.grid().clone(),
+        hapticell_core::CnnParams {
+            templates: src.templates().kind,
+            displacement_scale_m: Some(src.displacement_scale_m()),
+        },
+    )
+    .context("network")?;
+    for n in src.cells() {
+        let c = src.fixed(n);
+        if c != hapticell_core::Components::NONE {
+            cnn.fix(n, c, src.displacement(n));
+        }
+        let f = src.force(n);
+        if f != [0.0; 3] {
+            cnn.set_force(n, f);
+        }
+    }
+    Ok(cnn)
+}
+
+/// [`make_scene`] whose solves share `threads` threads (the haptic thread
+/// and `threads - 1` persistent workers).
+pub fn make_scene_on<T: Real>(
+    cnn: Cnn<T>,
+    radius_m: f64,
+    device: &str,
+    iterations: usize,
+    offset_m: [f64; 3],
+    label: &str,
+    threads: usize,
+) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
     let mut cfg = SceneConfig::new(radius_m);
     cfg.device = haptics::DeviceSpec::preset(device).unwrap_or_else(haptics::DeviceSpec::falcon);
     cfg.solve.max_iterations = iterations.max(1);
     cfg.pipeline.scene_offset_m = offset_m;
     let spec = spec_from_core(&cfg.device);
     let scene = HapticScene::new(cnn, cfg).context("cannot set up the haptic scene")?;
-    Ok((Box::new(SceneSim::new(scene, label)), spec))
+    let sim = SceneSim::with_threads(scene, label, threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((Box::new(sim), spec))
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3]> {
@@ -176,14 +226,28 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
         .scenario
         .file_stem()
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-    let (sim, spec) = make_scene(
-        cnn,
-        radius,
-        &device,
-        iterations,
-        if udp { offset_m } else { [0.0; 3] },
-        &label,
-    )?;
+    let offset = if udp { offset_m } else { [0.0; 3] };
+    let (sim, spec) = match args.precision.as_str() {
+        "f32" => make_scene_on(
+            to_precision::<f32>(&cnn)?,
+            radius,
+            &device,
+            iterations,
+            offset,
+            &label,
+            args.threads,
+        )?,
+        "f64" => make_scene_on(
+            cnn,
+            radius,
+            &device,
+            iterations,
+            offset,
+            &label,
+            args.threads,
+        )?,
+        p => bail!("--precision {p:?}: use f32 or f64"),
+    };
     Ok(Prepared {
         sim,
         path,
@@ -433,6 +497,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         && !(d.is_finite() && d > 0.0)
     {
         bail!("--duration {d}: must be a positive number of seconds");
+    }
+    if !(1..=64).contains(&args.threads) {
+        bail!("--threads {}: use 1 to 64", args.threads);
     }
     if let Some(rec) = &args.replay {
         return replay_run(&args, rec, &out);
