@@ -1364,8 +1364,8 @@ fn cg_lanes<const W: usize>(c: &mut CgChunk<'_, '_>, k: usize, rr: &mut f64, rz:
         let qs = &c.q.c[a][k..k + W];
         for l in 0..W {
             rs[l] -= alpha * qs[l];
-            rv[a][l] = rs[l];
         }
+        rv[a].copy_from_slice(rs);
     }
     let (free, none) = masks::<W>(c.fixed, k);
     let mut zv = [[0.0f32; W]; 3];
