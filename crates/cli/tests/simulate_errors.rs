@@ -278,3 +278,69 @@ fn help_explains_every_option_with_units() {
         assert!(help.contains(needle), "`{needle}` missing from:\n{help}");
     }
 }
+
+/// Time steps far from the usual 1 ms (a thousand times larger, a tenth
+/// of the mesh's time scale, and tiny): each is refused with a one-line
+/// error or runs with finite tool forces within the device's maximum,
+/// never NaN (the dynamic step is implicit; the force pipeline and its
+/// fault check stand behind it).
+#[test]
+fn unstable_time_steps_are_refused_or_handled_never_nan() {
+    let scenario = |dt: f64, duration: f64| {
+        format!(
+            "{}\n[tool]\nradius = 0.05\npath = [[0.0, 0.2, 0.2, 0.3], [{h}, 0.2, 0.2, 0.16], [{d}, 0.2, 0.2, 0.16]]\n\
+             [solve]\nkind = \"dynamic\"\ndt = {dt}\nduration = {d}\noutput_every = {dt}\n",
+            BASE,
+            h = duration / 2.0,
+            d = duration,
+        )
+    };
+    let mut ran = 0;
+    for (name, dt, duration) in [
+        ("dt_1s", 1.0, 20.0),
+        ("dt_100ms", 0.1, 2.0),
+        ("dt_1us", 1e-6, 2e-4),
+    ] {
+        let dir = tmp(name);
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, scenario(dt, duration)).unwrap();
+        let out = dir.join("out");
+        let o = Command::new(BIN)
+            .arg("simulate")
+            .arg(&file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--no-vtk", "--no-plots", "--quiet"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!stderr.contains("panicked"), "{name}: {stderr}");
+        if !o.status.success() {
+            assert_eq!(o.status.code(), Some(1), "{name}: {stderr}");
+            assert_eq!(stderr.trim().lines().count(), 1, "{name}: {stderr}");
+            continue;
+        }
+        ran += 1;
+        let tool = std::fs::read_to_string(out.join("tool.csv")).unwrap();
+        let mut rows = 0;
+        let mut touched = false;
+        for line in tool.lines().skip(1) {
+            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            let f = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+            assert!(
+                f.is_finite() && f <= 8.9 + 1e-9,
+                "{name}: force {f} in `{line}`"
+            );
+            touched |= v[7] == 1.0;
+            rows += 1;
+        }
+        assert!(rows > 10, "{name}: {rows} rows");
+        assert!(touched, "{name}: the tool never touched");
+        let probes = std::fs::read_to_string(out.join("probes.csv")).unwrap();
+        assert!(
+            !probes.contains("NaN") && !probes.contains("inf"),
+            "{name}: probes.csv holds a non-finite value"
+        );
+    }
+    eprintln!("{ran} of 3 extreme time steps ran (the others were refused)");
+}
