@@ -110,10 +110,12 @@ pub const TOOL_MAX_ACCEL_M_S2: f64 = 6.0;
 /// carried with the tool within one tick, and the dynamic step gives it the
 /// whole jump as one tick's velocity (metres per second on a coarse model's
 /// kilogram nodes); when the jump stops, its inertia pulls away from the
-/// tool, the no-sticking rule releases it, and the tool loses contact even
-/// though it is pressed in. `simulate` moves the tool along its path at the
-/// path's speed every tick and never sees this. The limiter gives the
-/// haptic scene the same kind of motion, whatever the frame rate.
+/// tool, the no-sticking rule released it, and the tool lost contact even
+/// though it was pressed in (the haptic scene's minimum hold of newly
+/// engaged cells now also prevents that). `simulate` moves the tool along
+/// its path at the path's speed every tick. The limiter gives the haptic
+/// scene that kind of motion whatever the frame rate: a bounded tool speed
+/// and no step in the tool position, hence in the force.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ToolLimiter {
     /// Speed limit (m/s).
@@ -517,8 +519,10 @@ mod tests {
     /// A deep press driven as the viewer drives it at 2 fps: the device
     /// target jumps 1.5 cm every 500 ticks. With the limiter the tool stays
     /// in contact and renders the Touch's force cap, as `simulate` does on
-    /// the same press (without it, the held cell is flung off the tool and
-    /// the contact is lost: see `examples/coarse_press.rs`).
+    /// the same press. (Without it the held cell used to be flung off the
+    /// tool and the contact lost; since the haptic scene's minimum hold of
+    /// newly engaged cells the scene keeps contact either way, see
+    /// `examples/coarse_press.rs`.)
     #[test]
     fn a_deep_press_at_two_frames_per_second_keeps_contact() {
         let start = [0.5, 0.5, 0.6];
