@@ -279,8 +279,9 @@ fn help_explains_every_option_with_units() {
     }
 }
 
-/// Time steps far from the usual 1 ms (a thousand times larger, a tenth
-/// of the mesh's time scale, and tiny): each is refused with a one-line
+/// Time steps far from the usual 1 ms (a thousand and a hundred times
+/// larger, a thousand times smaller, the tool moving 7 mm per step): each
+/// is refused with a one-line
 /// error or runs with finite tool forces within the device's maximum,
 /// never NaN (the dynamic step is implicit; the force pipeline and its
 /// fault check stand behind it).
