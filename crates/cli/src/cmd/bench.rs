@@ -682,14 +682,34 @@ fn apply_step_load<T: Real>(cnn: &mut Cnn<T>) -> Result<usize> {
     Ok(nodes.len())
 }
 
-/// The phantom spacing (m) for about `nodes` nodes, from the node count at a
-/// calibration spacing (node count ~ h^-3).
+/// The phantom spacing (m) for at least about `nodes` nodes: the node
+/// count `N(h) = a / h^3 + b / h^2` (volume and surface terms) fitted at
+/// two calibration spacings, solved by bisection, 1% to spare.
 fn phantom_spacing_for(nodes: usize) -> Result<f64> {
-    let h0 = 0.006;
-    let model = hapticell_mesh::phantom::try_liver(h0)
-        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h0} m: {e}"))?;
-    let n0 = model.cell_count() as f64;
-    Ok(h0 * (n0 / nodes as f64).cbrt())
+    let count = |h: f64| -> Result<f64> {
+        let m = hapticell_mesh::phantom::try_liver(h)
+            .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
+        Ok(m.cell_count() as f64)
+    };
+    let (h1, h2) = (0.008, 0.004);
+    let (n1, n2) = (count(h1)?, count(h2)?);
+    // n = a x^3 + b x^2 with x = 1/h: two linear equations in (a, b).
+    let (x1, x2) = (1.0 / h1, 1.0 / h2);
+    let det = x1.powi(3) * x2.powi(2) - x2.powi(3) * x1.powi(2);
+    let a = (n1 * x2.powi(2) - n2 * x1.powi(2)) / det;
+    let b = (x1.powi(3) * n2 - x2.powi(3) * n1) / det;
+    let want = 1.01 * nodes as f64;
+    let n_of = |h: f64| a / h.powi(3) + b / h.powi(2);
+    let (mut lo, mut hi) = (1e-4_f64, 0.05_f64);
+    for _ in 0..100 {
+        let mid = (lo * hi).sqrt();
+        if n_of(mid) > want {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo)
 }
 
 // ----- liver ----------------------------------------------------------
