@@ -126,3 +126,62 @@ fn bad_options_fail_in_one_line() {
         assert!(err.starts_with("error"), "{args:?}: {err}");
     }
 }
+
+/// The 1 kHz bench scenarios load and reach 50,000 nodes (`[domain] scale`
+/// and `builtin`), and the two extensions refuse misuse in one line.
+#[test]
+fn bench_scenarios_have_50000_nodes() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let data = root.join("../shared/data/liver-smooth.obj");
+    let mut names = vec!["phantom-1khz.toml"];
+    if data.exists() {
+        names.push("liver-smooth-1khz.toml");
+    } else {
+        eprintln!(
+            "note: {} is absent; the liver scenario is skipped",
+            data.display()
+        );
+    }
+    for name in names {
+        let p = root.join("scenarios/bench").join(name);
+        let out = hapticell(&["simulate", "--check", p.to_str().unwrap()]);
+        let s = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // "...: ok (N nodes, M cells)"
+        let nodes: u64 = s
+            .split('(')
+            .nth(1)
+            .and_then(|x| x.split_whitespace().next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{name}: {s}"));
+        assert!(nodes >= 50_000, "{name}: {nodes} nodes");
+    }
+    let dir = std::env::temp_dir().join(format!("hapticell-bench-sc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (text, want) in [
+        (
+            "[domain]\nbox = { min = [0.0, 0.0, 0.0], max = [0.1, 0.1, 0.1] }\nscale = 2.0\nspacing = 0.05\n",
+            "`scale` applies to a `mesh`",
+        ),
+        (
+            "[domain]\nbuiltin = \"heart\"\nspacing = 0.02\n",
+            "unknown built-in model",
+        ),
+    ] {
+        let p = dir.join("bad.toml");
+        std::fs::write(
+            &p,
+            format!("[material]\nyoung = 1800.0\npoisson = 0.45\n{text}"),
+        )
+        .unwrap();
+        let out = hapticell(&["simulate", "--check", p.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(err.contains(want) && err.lines().count() == 1, "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
