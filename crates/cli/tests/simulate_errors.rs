@@ -345,3 +345,33 @@ fn unstable_time_steps_are_refused_or_handled_never_nan() {
     }
     eprintln!("{ran} of 3 extreme time steps ran (the others were refused)");
 }
+
+/// A spacing whose lattice would not fit the memory available is refused up
+/// front, with the estimate, before anything is built (the available memory
+/// capped at 100 MB here through `HAPTICELL_MEMORY_LIMIT_MB`: 1 m boxes at
+/// 1 cm need about 166 MB of state).
+#[test]
+fn a_spacing_that_needs_more_memory_than_available_is_refused_with_the_estimate() {
+    let d = tmp("memory");
+    let text = BASE.replacen(
+        "box = { min = [0.0, 0.0, 0.0], max = [0.4, 0.4, 0.2] }\nspacing = 0.1",
+        "box = { min = [0.0, 0.0, 0.0], max = [1.0, 1.0, 1.0] }\nspacing = 0.01",
+        1,
+    );
+    assert_ne!(text, BASE);
+    let f = d.join("big.toml");
+    std::fs::write(&f, &text).unwrap();
+    let o = Command::new(BIN)
+        .args(["simulate", f.to_str().unwrap(), "--out"])
+        .arg(d.join("out"))
+        .env("HAPTICELL_MEMORY_LIMIT_MB", "100")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    for want in ["`domain.box`", "1030301 lattice nodes", "164 MB", "100 MB"] {
+        assert!(err.contains(want), "missing {want:?} in {err}");
+    }
+    assert!(!d.join("out").exists(), "nothing is written");
+}

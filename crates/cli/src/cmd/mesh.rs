@@ -122,6 +122,11 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         Mesh::Tet(t) => (t.positions.len(), t.tets.len()),
         Mesh::Surface(s) => (s.positions.len(), s.triangles.len()),
     };
+    if let Some(bbox) = mesh.bbox() {
+        let nodes = crate::scenario::memory::lattice_nodes_for_extent(bbox.extent(), args.spacing);
+        crate::scenario::memory::check_fits_machine(nodes, args.spacing)
+            .map_err(anyhow::Error::msg)?;
+    }
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(1000),
         indicatif::ProgressDrawTarget::stderr(),

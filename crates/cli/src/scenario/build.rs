@@ -242,6 +242,9 @@ pub fn grid(sc: &Scenario) -> Result<Grid, ScenarioError> {
         Domain::Mesh { path, units, scale } => mesh_grid(sc, path, units, *scale)?,
         Domain::Phantom => {
             let key = dk.key("builtin");
+            let nodes =
+                super::memory::lattice_nodes_for_extent(hapticell_mesh::phantom::LIVER_SIZE_M, h);
+            super::memory::check_fits_machine(nodes, h).map_err(|e| src.error(&key, e))?;
             hapticell_mesh::phantom::try_liver(h)
                 .map_err(|e| src.error(&key, format!("cannot mesh the liver phantom: {e}")))?
                 .to_grid(vec![sc.material])
@@ -320,16 +323,19 @@ fn mesh_grid(
             .error(&key, format!("cannot mesh {}: {e}", path.display()))
     };
     let opts = hapticell_mesh::VoxelizeOptions::default();
-    let model = if scale == 1.0 {
-        hapticell_mesh::voxelize_path(path, sc.spacing_m, units, &opts).map_err(cannot)?
-    } else {
-        // `[domain] scale`: the same as voxelize_path on scaled coordinates.
-        let mut mesh = hapticell_mesh::read_path(path, units).map_err(cannot)?;
+    // As voxelize_path, with `[domain] scale` applied to the coordinates and
+    // the lattice checked against this machine's memory before voxelizing.
+    let mut mesh = hapticell_mesh::read_path(path, units).map_err(cannot)?;
+    if scale != 1.0 {
         mesh.scale(scale);
-        let mut m = hapticell_mesh::voxelize_mesh(&mesh, sc.spacing_m, &opts).map_err(cannot)?;
-        m.embed_surface(&mesh.surface()).map_err(cannot)?;
-        m
-    };
+    }
+    if let Some(bbox) = mesh.bbox() {
+        let nodes = super::memory::lattice_nodes_for_extent(bbox.extent(), sc.spacing_m);
+        super::memory::check_fits_machine(nodes, sc.spacing_m)
+            .map_err(|e| sc.source.error(&key, e))?;
+    }
+    let mut model = hapticell_mesh::voxelize_mesh(&mesh, sc.spacing_m, &opts).map_err(cannot)?;
+    model.embed_surface(&mesh.surface()).map_err(cannot)?;
     model
         .to_grid(vec![sc.material])
         .map_err(|e| sc.source.error(&key, e.to_string()))

@@ -12,6 +12,7 @@
 
 pub mod build;
 pub mod error;
+pub mod memory;
 pub mod raw;
 
 use std::path::{Path, PathBuf};
@@ -367,6 +368,8 @@ impl Scenario {
                 }
                 hapticell_core::grid::check_size(cubes)
                     .map_err(|e| src.error(&bk, e.to_string()))?;
+                memory::check_fits_machine(memory::lattice_nodes(cubes), h)
+                    .map_err(|e| src.error(&bk, e))?;
                 Domain::Box { min, cubes }
             }
             (None, Some(m)) => {
