@@ -158,6 +158,10 @@ pub(crate) struct Work<T> {
     pub v: Field3<T>,
     /// BiCGStab only.
     pub y: Field3<T>,
+    /// Scratch of the fast reference norm, one flag per padded node: the
+    /// nodes within one stencil offset of a prescribed nonzero value (all
+    /// false between uses; allocated here so that ticks allocate nothing).
+    pub near_mark: Vec<bool>,
 }
 
 /// The cellular neural network of a grid: templates, state, constraints
@@ -248,6 +252,7 @@ impl<T: Real> Cnn<T> {
                 rhat: Field3::zeros(if fd { n } else { 0 }),
                 v: Field3::zeros(if fd { n } else { 0 }),
                 y: Field3::zeros(if fd { n } else { 0 }),
+                near_mark: vec![false; n],
             },
             scale: T::of(scale),
             time_s: 0.0,

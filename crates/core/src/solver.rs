@@ -40,7 +40,7 @@
 
 use std::any::Any;
 
-use crate::cnn::Cnn;
+use crate::cnn::{Cnn, Work};
 use crate::exec::Executor;
 use crate::field::Field3;
 use crate::kernel::fast::FastSweep;
@@ -843,36 +843,90 @@ impl Cnn<f32> {
         );
     }
 
-    /// [`Cnn::reference_norm`] on the fast path.
+    /// [`Cnn::reference_norm`] on the fast path, without an operator
+    /// apply: `u_D` (the prescribed values, zero at free components) is
+    /// zero outside the fixed cells, so `(K u_D)_p` is exactly zero (a sum
+    /// of zero products) at every cell with no nonzero prescribed value
+    /// among its 27 neighbours, and there `b - K u_D = b`. Only the cells
+    /// next to a prescribed nonzero value (a contact's held cells; a fixed
+    /// support at zero has none) are applied, one at a time; the rest sum
+    /// `b^2` over their free components. The value equals the full
+    /// residual's up to round-off (summation order); `work.z` and `work.q`
+    /// are not touched (they are scratch, overwritten before use).
     fn reference_norm_fast(&mut self) -> f64 {
-        let z = &mut self.work.z;
-        for &p in &self.lattice.cells {
-            let p = p as usize;
-            let m = self.fixed[p];
-            for a in 0..3 {
-                z.c[a][p] = if m & (1 << a) != 0 {
-                    self.state.u.c[a][p]
-                } else {
-                    0.0
-                };
+        let cells = &self.lattice.cells;
+        let offsets = &self.lattice.offsets;
+        let fixed = &self.fixed;
+        let (u, b) = (&self.state.u, &self.bias);
+        let Work { near_mark, .. } = &mut self.work;
+        if near_mark.len() != fixed.len() {
+            *near_mark = vec![false; fixed.len()];
+        }
+        // A fixed cell with a nonzero prescribed value (`!= 0.0` is also
+        // true for a NaN, which must reach the sum).
+        let hot = |p: usize| {
+            let m = fixed[p];
+            m != 0 && (0..3).any(|a| m & (1 << a) != 0 && u.c[a][p] != 0.0)
+        };
+        let mut any_hot = false;
+        for &p in cells {
+            let pu = p as usize;
+            if hot(pu) {
+                any_hot = true;
+                for &off in offsets {
+                    near_mark[(pu as isize + off) as usize] = true;
+                }
             }
         }
-        let op = Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
-        self.plan
-            .residual(
-                &op,
-                &self.fixed,
-                &self.bias,
-                &self.work.z,
-                &mut self.work.q,
-                self.exec.get(),
-            )
-            .sqrt()
+        let table = &self.effective;
+        let tpl = &self.tpl;
+        let mut sum = 0.0f64;
+        for &p in cells {
+            let pu = p as usize;
+            let m = fixed[pu];
+            if near_mark[pu] {
+                // (K u_D)_p as `reference::apply_at` with u_D masked in.
+                let t = &table[tpl[pu] as usize];
+                let mut acc = [0.0f32; 3];
+                for (o, &off) in offsets.iter().enumerate() {
+                    let j = (pu as isize + off) as usize;
+                    let mj = fixed[j];
+                    if mj == 0 {
+                        continue;
+                    }
+                    let x: [f32; 3] =
+                        std::array::from_fn(|a| if mj & (1 << a) != 0 { u.c[a][j] } else { 0.0 });
+                    let blk = &t[9 * o..9 * o + 9];
+                    for (a, acc) in acc.iter_mut().enumerate() {
+                        *acc += blk[3 * a] * x[0] + blk[3 * a + 1] * x[1] + blk[3 * a + 2] * x[2];
+                    }
+                }
+                for a in 0..3 {
+                    if m & (1 << a) == 0 {
+                        let r = b.c[a][pu] - acc[a];
+                        sum += r as f64 * r as f64;
+                    }
+                }
+            } else {
+                for a in 0..3 {
+                    if m & (1 << a) == 0 {
+                        let r = b.c[a][pu];
+                        sum += r as f64 * r as f64;
+                    }
+                }
+            }
+        }
+        if any_hot {
+            for &p in cells {
+                let pu = p as usize;
+                if hot(pu) {
+                    for &off in offsets {
+                        near_mark[(pu as isize + off) as usize] = false;
+                    }
+                }
+            }
+        }
+        sum.sqrt()
     }
 
     /// BiCGStab on the fast kernels: the same iteration as the reference
@@ -1081,5 +1135,63 @@ impl Cnn<f32> {
             converged: rel <= opts.tolerance,
             saturated,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{CnnParams, Components, Grid, Material, Region};
+
+    /// A box, its lowest layer fixed at zero, a few cells held at nonzero
+    /// values (as a contact does), random-ish loads; after a step's right-
+    /// hand side, the fast reference norm matches the full residual's.
+    #[test]
+    fn fast_reference_norm_matches_the_full_residual() {
+        let grid = Grid::new_box([0.0; 3], 0.01, [9, 7, 6], Material::liver()).unwrap();
+        let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
+        for c in cnn.cells_in(&Region::Box {
+            min: [-1.0; 3],
+            max: [1.0, 1.0, 0.0],
+        }) {
+            cnn.fix(c, Components::ALL, [0.0; 3]);
+        }
+        let cells: Vec<_> = cnn.cells().collect();
+        for (k, &n) in cells.iter().enumerate() {
+            let s = ((k * 7919) % 101) as f64 / 101.0 - 0.5;
+            cnn.set_force(n, [s, -0.5 * s, 0.25]);
+        }
+        let check = |cnn: &mut Cnn<f32>| {
+            cnn.set_coefficients(1500.0, 2.25e6);
+            cnn.bias.copy_from(&cnn.force);
+            cnn.apply_targets();
+            let full = cnn.reference_norm();
+            let fast = cnn.reference_norm_fast();
+            assert!(full > 0.0 && full.is_finite());
+            assert!(
+                (fast - full).abs() <= 1e-5 * full,
+                "fast {fast} vs full {full}"
+            );
+            full
+        };
+        // No nonzero prescribed value: the norm of the free loads.
+        let rest = check(&mut cnn);
+        // Held cells (one near an edge, one inside, one partial): the
+        // prescribed values change the norm, and the fast one follows.
+        let held = [cells[cells.len() - 1], cells[cells.len() / 2], cells[60]];
+        cnn.fix(held[0], Components::ALL, [1e-3, -2e-3, -4e-3]);
+        cnn.fix(held[1], Components::ALL, [0.0, 0.0, -3e-3]);
+        cnn.fix(held[2], Components::Z, [0.0, 0.0, 5e-3]);
+        let pressed = check(&mut cnn);
+        assert!((pressed - rest).abs() > 1e-3 * rest, "{pressed} vs {rest}");
+        // Again (the scratch marks are cleared between uses), then a NaN
+        // prescribed value reaches the norm.
+        check(&mut cnn);
+        cnn.fix(held[1], Components::ALL, [f64::NAN, 0.0, 0.0]);
+        cnn.set_coefficients(1500.0, 2.25e6);
+        cnn.bias.copy_from(&cnn.force);
+        cnn.apply_targets();
+        assert!(cnn.reference_norm().is_nan());
+        assert!(cnn.reference_norm_fast().is_nan());
     }
 }
