@@ -630,39 +630,17 @@ impl ViewerApp {
         ui.horizontal(|ui| {
             ui.vertical(|ui| {
                 ui.label("force on the tool (N) against time (s)");
-                Plot::new("force")
-                    .width(width)
-                    .height(height - 20.0)
-                    .legend(Legend::default())
-                    .include_x(t_end - HISTORY_S)
-                    .include_x(t_end)
-                    .include_y(0.0)
-                    .allow_drag(false)
-                    .allow_zoom(false)
-                    .allow_scroll(false)
-                    .show_background(false)
-                    .show(ui, |p| {
-                        p.line(Line::new("|F|", fmag).color(Color32::from_rgb(255, 200, 40)));
-                        p.line(Line::new("Fz", fz).color(Color32::from_rgb(90, 170, 255)));
-                    });
+                time_plot("force", width, height - 20.0, t_end).show(ui, |p| {
+                    p.line(Line::new("|F|", fmag).color(Color32::from_rgb(255, 200, 40)));
+                    p.line(Line::new("Fz", fz).color(Color32::from_rgb(90, 170, 255)));
+                });
             });
             ui.vertical(|ui| {
                 ui.label("probe displacement (mm) against time (s)");
-                Plot::new("probe")
-                    .width(width)
-                    .height(height - 20.0)
-                    .legend(Legend::default())
-                    .include_x(t_end - HISTORY_S)
-                    .include_x(t_end)
-                    .include_y(0.0)
-                    .allow_drag(false)
-                    .allow_zoom(false)
-                    .allow_scroll(false)
-                    .show_background(false)
-                    .show(ui, |p| {
-                        p.line(Line::new("|u|", umag).color(Color32::from_rgb(120, 230, 140)));
-                        p.line(Line::new("uz", uz).color(Color32::from_rgb(230, 120, 220)));
-                    });
+                time_plot("probe", width, height - 20.0, t_end).show(ui, |p| {
+                    p.line(Line::new("|u|", umag).color(Color32::from_rgb(120, 230, 140)));
+                    p.line(Line::new("uz", uz).color(Color32::from_rgb(230, 120, 220)));
+                });
             });
         });
     }
@@ -941,6 +919,22 @@ impl eframe::App for ViewerApp {
                 .request_repaint_after(std::time::Duration::from_millis(IDLE_REPAINT_MS));
         }
     }
+}
+
+/// A fixed (no drag, zoom or scroll) plot of the last `HISTORY_S` seconds
+/// up to `t_end` (s), with a legend, y from 0, no background fill.
+fn time_plot(id: &str, width: f32, height: f32, t_end: f64) -> Plot<'_> {
+    Plot::new(id)
+        .width(width)
+        .height(height)
+        .legend(Legend::default())
+        .include_x(t_end - HISTORY_S)
+        .include_x(t_end)
+        .include_y(0.0)
+        .allow_drag(false)
+        .allow_zoom(false)
+        .allow_scroll(false)
+        .show_background(false)
 }
 
 #[cfg(test)]
