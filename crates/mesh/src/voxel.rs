@@ -287,6 +287,13 @@ pub fn voxelize_mesh_with_progress(
     }
     let bbox = mesh.bbox().ok_or(MeshError::NoElements("vertices"))?;
     let input_volume_m3 = mesh.volume();
+    if !input_volume_m3.is_finite() {
+        // Finite coordinates near 1e100 or beyond overflow the volume sum
+        // (found by fuzzing: a model saved from it would not read back).
+        return Err(MeshError::Invalid(format!(
+            "the mesh's volume is {input_volume_m3} m^3 (coordinates too large to compute with)"
+        )));
+    }
     let (origin, cubes) = cover_grid(&bbox, spacing_m, 0)?;
     let active = match mesh {
         Mesh::Tet(t) => match opts.tet_rule {

@@ -275,3 +275,27 @@ fn fuzz_finding_island_report_of_a_cropped_grid_reads_back() {
     let back = model_from_bytes(&model_to_bytes(&model)).unwrap();
     assert_eq!(back, model);
 }
+
+/// Found in CI (proptest, seed 9 = binary VTK polydata with two edits): one
+/// coordinate became about 3e234, finite, so the mesh read; its volume sum
+/// overflowed to NaN and the voxelizer stored it, so the saved model did not
+/// read back. The voxelizer now refuses a mesh whose volume is not finite.
+#[test]
+fn fuzz_finding_overflowing_volume_is_refused() {
+    let all = seeds();
+    let (format, mut b) = all[9].clone();
+    for (op, at, arg) in [
+        (166u8, 7721353410696883294usize, 44u8),
+        (32, 8607469194348139798, 97),
+    ] {
+        mutate(&mut b, op, at, arg);
+    }
+    let mesh = read_bytes(&b, format).expect("the mutated file still reads");
+    let e = mesh.bbox().unwrap().extent();
+    let longest = e[0].max(e[1]).max(e[2]);
+    assert!(longest.is_finite() && longest > 1e200);
+    let err = voxelize_mesh(&mesh, longest / 16.0, &VoxelizeOptions::default()).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("volume") && !msg.contains('\n'), "{msg}");
+    check(&b, format).unwrap();
+}
