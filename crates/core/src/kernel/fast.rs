@@ -37,8 +37,20 @@
 //! nodes share each broadcast coefficient). The last group of a run is
 //! shifted back so that its last vector ends at the run's end: lanes
 //! computed twice write the same value twice, and are excluded from the
-//! reductions. Runs shorter than `W` take a per-cell path: the reference
-//! formula, vectorised over the 9 entries of each neighbour block.
+//! reductions. Runs shorter than `W` go through the same code at `W / 2`
+//! and `W / 4` lanes (16, 8, 4 at AVX-512; the narrower vectors are part
+//! of the same registers), and only runs shorter than 4 take a per-cell
+//! path: the reference formula over the template's nonzero neighbour
+//! blocks, vectorised over the 9 entries of each block. On the 20 cm liver
+//! at 2.9 mm, 34% of the cells are in runs shorter than 16 and 18% are
+//! runs of one cell (a cell between two others of other templates, on the
+//! surface).
+//!
+//! # Reductions
+//!
+//! Norms and dot products are summed in f64 per lane across a chunk (no
+//! horizontal sum per vector, which compiled to scalar code and cost a
+//! quarter of a sweep), then the 16 lane sums in a fixed pairwise tree.
 //! Constraint masks are applied per lane with selects (the fixed rows of
 //! [`apply_masked`](Plan::apply_masked), the scalar diagonal of partly fixed
 //! cells in the sweep), so a contact patch inside a run stays on the vector
@@ -194,6 +206,15 @@ struct Chunk {
     nodes: [u32; 2],
 }
 
+/// A neighbour block with a nonzero coefficient (the per-cell path):
+/// neighbour offset (padded nodes) and neighbour index `o` (its 9
+/// coefficients are `9 o .. 9 o + 9` of the template).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Block {
+    off: i32,
+    o: u32,
+}
+
 /// A nonzero coefficient: neighbour offset (padded nodes) and index in the
 /// template's 243 values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -215,6 +236,10 @@ pub struct Plan {
     /// Per template: start of each `(a, b)` group in `entries`, and the end.
     starts: Vec<[u32; 10]>,
     entries: Vec<Entry>,
+    /// Per template: start of its nonzero neighbour blocks in `blocks`
+    /// (and the end, at `templates`).
+    block_starts: Vec<u32>,
+    blocks: Vec<Block>,
     cells: usize,
     /// Smallest and largest padded cell index + 1 (0, 0 if no cell).
     node_lo: usize,
@@ -308,6 +333,21 @@ impl Plan {
             s[9] = entries.len() as u32;
             starts.push(s);
         }
+        // Nonzero neighbour blocks per template (the per-cell path).
+        let mut block_starts = Vec::with_capacity(templates + 1);
+        let mut blocks = Vec::new();
+        for t in 0..templates {
+            block_starts.push(blocks.len() as u32);
+            for o in 0..NEIGHBOURS {
+                if (0..9).any(|ab| nonzero(t, 9 * o + ab)) {
+                    blocks.push(Block {
+                        off: offsets[o] as i32,
+                        o: o as u32,
+                    });
+                }
+            }
+        }
+        block_starts.push(blocks.len() as u32);
         let (node_lo, node_hi) = match (cells.first(), cells.last()) {
             (Some(&a), Some(&b)) => (a as usize, b as usize + 1),
             _ => (0, 0),
@@ -318,6 +358,8 @@ impl Plan {
             chunks,
             starts,
             entries,
+            block_starts,
+            blocks,
             cells: cells.len(),
             node_lo,
             node_hi,
@@ -406,6 +448,11 @@ impl Plan {
             .map(|r| r.start as usize..(r.start + r.len) as usize)
     }
 
+    /// The nonzero neighbour blocks of template `t`.
+    fn blocks_of(&self, t: usize) -> &[Block] {
+        &self.blocks[self.block_starts[t] as usize..self.block_starts[t + 1] as usize]
+    }
+
     fn chunk_runs(&self, i: usize) -> &[Run] {
         let c = &self.chunks[i];
         &self.runs[c.runs[0] as usize..c.runs[1] as usize]
@@ -421,8 +468,10 @@ trait Epi {
     /// `a` of `T x` for them. Lanes `< skip` were already done by an
     /// earlier vector (write them again, do not count them in sums).
     fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], skip: usize);
-    /// The reference computation at one cell (runs shorter than a vector).
-    fn scalar(&mut self, p: usize);
+    /// The reference computation at one cell (runs shorter than the
+    /// narrowest vector); `blocks` are the cell's template's nonzero
+    /// neighbour blocks.
+    fn scalar(&mut self, p: usize, blocks: &[Block]);
 }
 
 /// The operator rows of up to [`GROUP`] vectors of one run.
@@ -503,13 +552,18 @@ unsafe fn group<const W: usize, const B: usize, M: Madd, E: Epi>(
 }
 
 /// Runs `e` over the cells of chunk `ci` with the operator `(table, tpl)`
-/// applied to `x`.
+/// applied to `x`: runs of at least `W` cells in vectors of `W` lanes,
+/// shorter runs in vectors of `H` lanes (at least `H` cells) or `Q` lanes
+/// (at least `Q`), with `Q <= H <= W` (an equal width turns a step off),
+/// the rest one cell at a time. The narrower vectors use the same
+/// registers, part filled; on a liver surface a third of the cells are in
+/// runs shorter than 16 (`docs/architecture.md`, "Kernels").
 ///
 /// # Safety
 /// `x` must cover every cell of the plan and its neighbours
 /// ([`Plan::check_len`]).
 #[inline(always)]
-unsafe fn chunk_body<const W: usize, M: Madd, E: Epi>(
+unsafe fn chunk_body<const W: usize, const H: usize, const Q: usize, M: Madd, E: Epi>(
     plan: &Plan,
     table: &[[f32; TEMPLATE_LEN]],
     tpl: &[u32],
@@ -520,40 +574,70 @@ unsafe fn chunk_body<const W: usize, M: Madd, E: Epi>(
     let xp = [x.c[0].as_ptr(), x.c[1].as_ptr(), x.c[2].as_ptr()];
     for run in plan.chunk_runs(ci) {
         let p0 = run.start as usize;
-        let end = p0 + run.len as usize;
-        if (run.len as usize) < W {
+        let len = run.len as usize;
+        let end = p0 + len;
+        // SAFETY (all three): every lane is a cell of this run, which has
+        // at least the vector's width of cells; the caller guarantees the
+        // field covers cells and neighbours.
+        if len >= W {
+            unsafe { run_vectors::<W, M, E>(plan, table, tpl, xp, p0, end, e) };
+        } else if H < W && len >= H {
+            unsafe { run_vectors::<H, M, E>(plan, table, tpl, xp, p0, end, e) };
+        } else if Q < H && len >= Q {
+            unsafe { run_vectors::<Q, M, E>(plan, table, tpl, xp, p0, end, e) };
+        } else {
+            let blocks = plan.blocks_of(tpl[p0] as usize);
             for p in p0..end {
-                e.scalar(p);
+                e.scalar(p, blocks);
             }
-            continue;
         }
-        let t = tpl[p0] as usize;
-        let coef = &table[t];
-        let st = &plan.starts[t];
-        let ent = &plan.entries[..];
-        let mut s = p0;
-        while s + GROUP * W <= end {
-            let pos = std::array::from_fn(|v| s + v * W);
-            // SAFETY: every lane is a cell of this run; the caller
-            // guarantees the field covers cells and neighbours.
-            unsafe { group::<W, GROUP, M, E>(coef, ent, st, xp, pos, [0; GROUP], t, e) };
-            s += GROUP * W;
+    }
+}
+
+/// One run `p0 .. end` of at least `W` cells in groups of vectors of `W`
+/// lanes (the last vector shifted back to end at the run's end where the
+/// length is not a multiple of `W`).
+///
+/// # Safety
+/// `end - p0 >= W`, all of `p0 .. end` cells of one run of the plan, and
+/// `x` covering every cell of the plan and its neighbours.
+#[inline(always)]
+unsafe fn run_vectors<const W: usize, M: Madd, E: Epi>(
+    plan: &Plan,
+    table: &[[f32; TEMPLATE_LEN]],
+    tpl: &[u32],
+    xp: [*const f32; 3],
+    p0: usize,
+    end: usize,
+    e: &mut E,
+) {
+    debug_assert!(end - p0 >= W);
+    let t = tpl[p0] as usize;
+    let coef = &table[t];
+    let st = &plan.starts[t];
+    let ent = &plan.entries[..];
+    let mut s = p0;
+    while s + GROUP * W <= end {
+        let pos = std::array::from_fn(|v| s + v * W);
+        // SAFETY: every lane is a cell of this run; the caller guarantees
+        // the field covers cells and neighbours.
+        unsafe { group::<W, GROUP, M, E>(coef, ent, st, xp, pos, [0; GROUP], t, e) };
+        s += GROUP * W;
+    }
+    if s < end {
+        macro_rules! tail {
+            ($nb:literal) => {{
+                let pos: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end - W));
+                let skip: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end) - pos[v]);
+                // SAFETY: as above: pos[v] >= p0 and pos[v] + W <= end.
+                unsafe { group::<W, $nb, M, E>(coef, ent, st, xp, pos, skip, t, e) }
+            }};
         }
-        if s < end {
-            macro_rules! tail {
-                ($nb:literal) => {{
-                    let pos: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end - W));
-                    let skip: [usize; $nb] = std::array::from_fn(|v| (s + v * W).min(end) - pos[v]);
-                    // SAFETY: as above: pos[v] >= p0 and pos[v] + W <= end.
-                    unsafe { group::<W, $nb, M, E>(coef, ent, st, xp, pos, skip, t, e) }
-                }};
-            }
-            match (end - s).div_ceil(W) {
-                1 => tail!(1),
-                2 => tail!(2),
-                3 => tail!(3),
-                _ => tail!(4),
-            }
+        match (end - s).div_ceil(W) {
+            1 => tail!(1),
+            2 => tail!(2),
+            3 => tail!(3),
+            _ => tail!(4),
         }
     }
 }
@@ -582,7 +666,7 @@ fn run_chunk<E: Epi>(
                 e: &mut E,
             ) {
                 // SAFETY: the field length was checked by the caller.
-                unsafe { chunk_body::<16, Fused, E>(plan, table, tpl, x, ci, e) }
+                unsafe { chunk_body::<16, 8, 4, Fused, E>(plan, table, tpl, x, ci, e) }
             }
             // SAFETY: a plan only holds a supported level (set_level and
             // detect check the CPU); the field length was checked above.
@@ -600,14 +684,14 @@ fn run_chunk<E: Epi>(
                 e: &mut E,
             ) {
                 // SAFETY: the field length was checked by the caller.
-                unsafe { chunk_body::<8, Fused, E>(plan, table, tpl, x, ci, e) }
+                unsafe { chunk_body::<8, 4, 4, Fused, E>(plan, table, tpl, x, ci, e) }
             }
             // SAFETY: as above.
             unsafe { go(plan, table, tpl, x, ci, e) }
         }
         _ => {
             // SAFETY: the field length was checked above.
-            unsafe { chunk_body::<4, Split, E>(plan, table, tpl, x, ci, e) }
+            unsafe { chunk_body::<4, 4, 4, Split, E>(plan, table, tpl, x, ci, e) }
         }
     }
 }
@@ -665,30 +749,79 @@ fn reduce2(
     s
 }
 
-/// Sum over lanes `l >= skip` of `x_l^2 + y_l^2 + z_l^2`, in f64: per
-/// lane in vector registers, then a fixed pairwise tree over the lanes.
-#[inline(always)]
-fn sum_sq<const W: usize>(r: &[[f32; W]; 3], skip: usize) -> f64 {
-    let mut v = [0.0f64; W];
-    for l in 0..W {
-        let (x, y, z) = (r[0][l] as f64, r[1][l] as f64, r[2][l] as f64);
-        let s = x * x + y * y + z * z;
-        v[l] = if l >= skip { s } else { 0.0 };
-    }
-    tree_sum(v)
+/// The f64 partial sums of one chunk's reduction: one per lane (vectors of
+/// up to 16 lanes add into the first `W`) and one for the per-cell path.
+/// Nothing is summed across lanes until [`Acc::total`], which adds the
+/// lanes in a fixed pairwise tree, so the result depends only on the
+/// plan, not on the number of workers.
+#[derive(Clone, Copy)]
+struct Acc {
+    lanes: [f64; 16],
+    one: f64,
 }
 
-/// Sum over lanes `l >= skip` of `x_l . y_l`, in f64 (as [`sum_sq`]).
-#[inline(always)]
-fn sum_dot<const W: usize>(x: &[[f32; W]; 3], y: &[[f32; W]; 3], skip: usize) -> f64 {
-    let mut v = [0.0f64; W];
-    for l in 0..W {
-        let s = x[0][l] as f64 * y[0][l] as f64
-            + x[1][l] as f64 * y[1][l] as f64
-            + x[2][l] as f64 * y[2][l] as f64;
-        v[l] = if l >= skip { s } else { 0.0 };
+impl Acc {
+    const ZERO: Acc = Acc {
+        lanes: [0.0; 16],
+        one: 0.0,
+    };
+
+    /// The first `W` lane sums.
+    #[inline(always)]
+    fn first<const W: usize>(&mut self) -> &mut [f64; W] {
+        (&mut self.lanes[..W]).try_into().expect("at most 16 lanes")
     }
-    tree_sum(v)
+
+    /// Adds `x_l^2 + y_l^2 + z_l^2` of the lanes `l >= skip`.
+    #[inline(always)]
+    fn sq<const W: usize>(&mut self, r: &[[f32; W]; 3], skip: usize) {
+        let acc = self.first::<W>();
+        let sq = |l: usize| {
+            let (x, y, z) = (r[0][l] as f64, r[1][l] as f64, r[2][l] as f64);
+            x * x + y * y + z * z
+        };
+        // Whole vectors (all but a run's last) take the branch-free loop.
+        if skip == 0 {
+            for l in 0..W {
+                acc[l] += sq(l);
+            }
+        } else {
+            for l in skip..W {
+                acc[l] += sq(l);
+            }
+        }
+    }
+
+    /// Adds `x_l . y_l` of the lanes `l >= skip`.
+    #[inline(always)]
+    fn dot<const W: usize>(&mut self, x: &[[f32; W]; 3], y: &[[f32; W]; 3], skip: usize) {
+        let acc = self.first::<W>();
+        let d = |l: usize| {
+            x[0][l] as f64 * y[0][l] as f64
+                + x[1][l] as f64 * y[1][l] as f64
+                + x[2][l] as f64 * y[2][l] as f64
+        };
+        if skip == 0 {
+            for l in 0..W {
+                acc[l] += d(l);
+            }
+        } else {
+            for l in skip..W {
+                acc[l] += d(l);
+            }
+        }
+    }
+
+    /// Adds a value of the per-cell path.
+    #[inline(always)]
+    fn add(&mut self, x: f64) {
+        self.one += x;
+    }
+
+    /// The sum: the lanes in a fixed pairwise tree, then the per-cell sum.
+    fn total(&self) -> f64 {
+        tree_sum(self.lanes) + self.one
+    }
 }
 
 /// Pairwise sum of the lanes in a fixed order (`W` a power of two).
@@ -740,24 +873,61 @@ fn pick(a: f32, b: f32, mask: u32) -> f32 {
     f32::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
 }
 
-/// `(A x)_p` at one cell (runs shorter than a vector): the reference
-/// formula, vectorised over the 9 entries of each neighbour block (one
-/// contiguous load of the block, the neighbour's `(x, y, z)` repeated three
-/// times), the three row sums taken at the end. Same value as
+/// `(A x)_p` at one cell (runs shorter than the narrowest vector): the
+/// reference formula over the template's nonzero neighbour `blocks`,
+/// vectorised over the 9 entries of each block (the neighbour's `(x, y,
+/// z)` repeated three times against the row-major block), in two
+/// accumulators (even and odd blocks) so that consecutive blocks do not
+/// wait for each other; the three row sums at the end. Same value as
 /// [`reference::apply_at`](super::reference::apply_at) up to round-off.
+///
+/// # Safety
+/// `x` must cover `p` and its neighbours ([`Plan::check_len`]), and the
+/// blocks must be those of `p`'s template.
 #[inline(always)]
-fn apply_cell(op: &Operator<'_, f32>, x: &Field3<f32>, p: usize) -> [f32; 3] {
+unsafe fn apply_cell(
+    op: &Operator<'_, f32>,
+    blocks: &[Block],
+    x: &Field3<f32>,
+    p: usize,
+) -> [f32; 3] {
     let t = &op.table[op.tpl[p] as usize];
-    let (xs, ys, zs) = (&x.c[0], &x.c[1], &x.c[2]);
+    let (xs, ys, zs) = (x.c[0].as_ptr(), x.c[1].as_ptr(), x.c[2].as_ptr());
+    let block = |b: &Block| -> ([f32; 9], [f32; 9]) {
+        let j = p as isize + b.off as isize;
+        // SAFETY: the caller guarantees the neighbour `j` is inside the
+        // field; `9 o + 9 <= TEMPLATE_LEN` as `o < NEIGHBOURS`.
+        let (u, blk) = unsafe {
+            let (a, bb, c) = (*xs.offset(j), *ys.offset(j), *zs.offset(j));
+            let blk: [f32; 9] = t
+                .as_ptr()
+                .add(9 * b.o as usize)
+                .cast::<[f32; 9]>()
+                .read_unaligned();
+            ([a, bb, c, a, bb, c, a, bb, c], blk)
+        };
+        (u, blk)
+    };
     let mut acc = [0.0f32; 9];
-    for (o, &off) in op.offsets.iter().enumerate() {
-        let j = (p as isize + off) as usize;
-        let (a, b, c) = (xs[j], ys[j], zs[j]);
-        let u = [a, b, c, a, b, c, a, b, c];
-        let blk: &[f32; 9] = t[9 * o..9 * o + 9].try_into().expect("9 values");
+    let mut acc2 = [0.0f32; 9];
+    let pairs = blocks.chunks_exact(2);
+    let rest = pairs.remainder();
+    for pr in pairs {
+        let (u0, b0) = block(&pr[0]);
+        let (u1, b1) = block(&pr[1]);
         for k in 0..9 {
-            acc[k] += blk[k] * u[k];
+            acc[k] += b0[k] * u0[k];
+            acc2[k] += b1[k] * u1[k];
         }
+    }
+    for b in rest {
+        let (u0, b0) = block(b);
+        for k in 0..9 {
+            acc[k] += b0[k] * u0[k];
+        }
+    }
+    for k in 0..9 {
+        acc[k] += acc2[k];
     }
     [
         acc[0] + acc[1] + acc[2],
@@ -774,7 +944,7 @@ struct ApplyEpi<'a, 'b> {
     fixed: &'a [Mask],
     x: &'a Field3<f32>,
     out: FieldSliceMut<'b, f32>,
-    dot: f64,
+    dot: Acc,
 }
 
 impl Epi for ApplyEpi<'_, '_> {
@@ -790,18 +960,20 @@ impl Epi for ApplyEpi<'_, '_> {
             self.out.c[a][q..q + W].copy_from_slice(&o[a]);
         }
         let xs = [0, 1, 2].map(|a| lanes::<W>(&self.x.c[a], p));
-        self.dot += sum_dot(&xs, &o, skip);
+        self.dot.dot(&xs, &o, skip);
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize) {
-        let v = apply_cell(self.op, self.x, p);
+    fn scalar(&mut self, p: usize, blocks: &[Block]) {
+        // SAFETY: run_chunk checked the field against the plan; the blocks
+        // are the cell's template's.
+        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
         let m = self.fixed[p];
         let q = p - self.out.base;
         for a in 0..3 {
             let o = if m & (1 << a) != 0 { 0.0 } else { v[a] };
             self.out.c[a][q] = o;
-            self.dot += self.x.c[a][p] as f64 * o as f64;
+            self.dot.add(self.x.c[a][p] as f64 * o as f64);
         }
     }
 }
@@ -813,7 +985,7 @@ struct ResidualEpi<'a, 'b> {
     b: &'a Field3<f32>,
     x: &'a Field3<f32>,
     r: FieldSliceMut<'b, f32>,
-    rr: f64,
+    rr: Acc,
 }
 
 impl Epi for ResidualEpi<'_, '_> {
@@ -829,12 +1001,14 @@ impl Epi for ResidualEpi<'_, '_> {
             }
             self.r.c[a][q..q + W].copy_from_slice(&o[a]);
         }
-        self.rr += sum_sq(&o, skip);
+        self.rr.sq(&o, skip);
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize) {
-        let v = apply_cell(self.op, self.x, p);
+    fn scalar(&mut self, p: usize, blocks: &[Block]) {
+        // SAFETY: run_chunk checked the field against the plan; the blocks
+        // are the cell's template's.
+        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
         let m = self.fixed[p];
         let q = p - self.r.base;
         for a in 0..3 {
@@ -844,7 +1018,7 @@ impl Epi for ResidualEpi<'_, '_> {
                 self.b.c[a][p] - v[a]
             };
             self.r.c[a][q] = ra;
-            self.rr += ra as f64 * ra as f64;
+            self.rr.add(ra as f64 * ra as f64);
         }
     }
 }
@@ -854,7 +1028,7 @@ struct SweepEpi<'a, 'b> {
     s: &'a Sweep<'a, f32>,
     u: &'a Field3<f32>,
     out: FieldSliceMut<'b, f32>,
-    rr: f64,
+    rr: Acc,
 }
 
 impl Epi for SweepEpi<'_, '_> {
@@ -869,7 +1043,7 @@ impl Epi for SweepEpi<'_, '_> {
                 r[a][l] = keep(b[l] - kv[a].0[l], free[a][l]);
             }
         }
-        self.rr += sum_sq(&r, skip);
+        self.rr.sq(&r, skip);
         let bi = &s.block_inv[t];
         let d = &s.diag_inv[t];
         let q = p - self.out.base;
@@ -891,17 +1065,18 @@ impl Epi for SweepEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize) {
+    fn scalar(&mut self, p: usize, blocks: &[Block]) {
         // The reference code of `sweep_range` at one cell.
         let s = self.s;
-        let v = apply_cell(&s.op, self.u, p);
+        // SAFETY: as in ApplyEpi::scalar.
+        let v = unsafe { apply_cell(&s.op, blocks, self.u, p) };
         let m = s.fixed[p];
         let t = s.op.tpl[p] as usize;
         let mut r = [0.0f32; 3];
         for a in 0..3 {
             if m & (1 << a) == 0 {
                 r[a] = s.bias.c[a][p] - v[a];
-                self.rr += r[a] as f64 * r[a] as f64;
+                self.rr.add(r[a] as f64 * r[a] as f64);
             }
         }
         let z = if m == 0 {
@@ -950,8 +1125,9 @@ impl Epi for StepBiasEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize) {
-        let cu = apply_cell(self.op, self.ubar, p);
+    fn scalar(&mut self, p: usize, blocks: &[Block]) {
+        // SAFETY: as in ApplyEpi::scalar.
+        let cu = unsafe { apply_cell(self.op, blocks, self.ubar, p) };
         let m = self.mass[self.op.tpl[p] as usize];
         let q = p - self.out.base;
         for a in 0..3 {
@@ -1004,9 +1180,14 @@ impl Plan {
         u: &Field3<f32>,
         out: FieldSliceMut<'_, f32>,
     ) -> f64 {
-        let mut e = SweepEpi { s, u, out, rr: 0.0 };
+        let mut e = SweepEpi {
+            s,
+            u,
+            out,
+            rr: Acc::ZERO,
+        };
         run_chunk(self, s.op.table, s.op.tpl, u, i, &mut e);
-        e.rr
+        e.rr.total()
     }
 
     /// One synchronous CNN sweep over the plan's cells, as
@@ -1063,10 +1244,10 @@ impl Plan {
                 fixed,
                 x,
                 out: o,
-                dot: 0.0,
+                dot: Acc::ZERO,
             };
             run_chunk(self, op.table, op.tpl, x, i, &mut e);
-            e.dot
+            e.dot.total()
         })
     }
 
@@ -1092,10 +1273,10 @@ impl Plan {
                 b,
                 x,
                 r: o,
-                rr: 0.0,
+                rr: Acc::ZERO,
             };
             run_chunk(self, op.table, op.tpl, x, i, &mut e);
-            e.rr
+            e.rr.total()
         })
     }
 
@@ -1311,7 +1492,7 @@ fn cg_chunk(level: Level, c: &mut CgChunk<'_, '_>) -> (f64, f64) {
 /// rest of each run node by node.
 #[inline(always)]
 fn cg_body<const W: usize>(c: &mut CgChunk<'_, '_>) -> (f64, f64) {
-    let (mut rr, mut rz) = (0.0f64, 0.0f64);
+    let (mut rr, mut rz) = (Acc::ZERO, Acc::ZERO);
     for run in c.runs {
         let (lo, hi) = (run.start as usize, (run.start + run.len) as usize);
         // W lanes, then 4 (the run's tail), then node by node.
@@ -1338,17 +1519,17 @@ fn cg_body<const W: usize>(c: &mut CgChunk<'_, '_>) -> (f64, f64) {
             let zv = precondition_one(c.fixed[k], bi, d, rv);
             for a in 0..3 {
                 c.z.c[a][q0] = zv[a];
-                rr += rv[a] as f64 * rv[a] as f64;
-                rz += rv[a] as f64 * zv[a] as f64;
+                rr.add(rv[a] as f64 * rv[a] as f64);
+                rz.add(rv[a] as f64 * zv[a] as f64);
             }
         }
     }
-    (rr, rz)
+    (rr.total(), rz.total())
 }
 
 /// The CG update at nodes `k .. k + W` (one run, so one template).
 #[inline(always)]
-fn cg_lanes<const W: usize>(c: &mut CgChunk<'_, '_>, k: usize, rr: &mut f64, rz: &mut f64) {
+fn cg_lanes<const W: usize>(c: &mut CgChunk<'_, '_>, k: usize, rr: &mut Acc, rz: &mut Acc) {
     let alpha = c.alpha;
     let t = c.tpl[k] as usize;
     let (bi, d) = (&c.block_inv[t], &c.diag_inv[t]);
@@ -1376,8 +1557,8 @@ fn cg_lanes<const W: usize>(c: &mut CgChunk<'_, '_>, k: usize, rr: &mut f64, rz:
         }
         c.z.c[a][q0..q0 + W].copy_from_slice(&zv[a]);
     }
-    *rr += sum_sq(&rv, 0);
-    *rz += sum_dot(&rv, &zv, 0);
+    rr.sq(&rv, 0);
+    rz.dot(&rv, &zv, 0);
 }
 
 /// `z = D^-1 r` on one run (one template), reading `r` from a whole field.
