@@ -7,10 +7,12 @@
 //! displacement through the volume; the tissue's reaction on the held cells
 //! is the force on the tool, which the force pipeline ([`force`]) makes safe
 //! for the device ([`device`]). [`scene::HapticScene`] does one tick of all
-//! of it; [`metrics`] keeps score. The model behind the numbers is written up
-//! in `docs/force-model.md`.
+//! of it; [`metrics`] keeps score; [`timing`] times each stage of the tick.
+//! The model behind the numbers is written up in `docs/force-model.md`.
 //!
-//! Pure computation: no threads, clocks or I/O; a tick allocates nothing.
+//! Pure computation: no threads or I/O; a tick allocates nothing. The only
+//! clock read is the stage timers' (monotonic, replaceable or off, see
+//! [`timing::StageClock`]).
 
 pub mod collision;
 pub mod contact;
@@ -18,6 +20,7 @@ pub mod device;
 pub mod force;
 pub mod metrics;
 pub mod scene;
+pub mod timing;
 
 pub use collision::{SurfaceIndex, spheres_touch};
 pub use contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, Held, HoldMode, Resolution};
@@ -25,3 +28,4 @@ pub use device::{DeviceError, DeviceSpec};
 pub use force::{CouplingConfig, ForcePipeline, PipelineConfig, Stages, clamp_len};
 pub use metrics::SessionMetrics;
 pub use scene::{Fault, HapticScene, InjectedFault, SceneConfig, SceneError, StepMode, TickOutput};
+pub use timing::{Stage, StageClock, StageTimer, StageTimes};

@@ -22,6 +22,13 @@
 //!    tool = minus the sum of the held cells' reactions.
 //! 5. **Render** through the force pipeline ([`crate::haptics::force`]).
 //!
+//! Each stage runs inside its own timer ([`crate::haptics::timing`]), so
+//! [`TickOutput::stage_times`] says where the tick's time went; a tick
+//! without physics ([`HapticScene::tick_without_physics`]) has no step
+//! stage (it reads zero) and counts moving the held cells onto the tool as
+//! collision. The clock is [`StageClock::Monotonic`] unless
+//! [`HapticScene::set_stage_clock`] says otherwise.
+//!
 //! # Faults
 //!
 //! A non-finite device position or time step, a non-finite residual of the
@@ -32,14 +39,15 @@
 //! the scene renders zero (and stops stepping) until [`HapticScene::reset`],
 //! or resets itself at once if [`SceneConfig::reset_on_fault`] is set. A bad
 //! input does not latch. [`HapticScene::inject_fault`] plants faults for
-//! tests.
+//! tests. A faulted tick reports the times of the stages that ran before
+//! the fault, the others zero.
 //!
 //! # Real time
 //!
 //! Everything a tick touches is allocated in [`HapticScene::new`]: the
 //! surface index, the contact set (capacity
 //! [`SceneConfig::max_contacts`]), the network's state and scratch vectors.
-//! A tick allocates nothing.
+//! A tick allocates nothing, its stage timers included.
 //!
 //! ```
 //! use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
@@ -72,6 +80,7 @@ use super::contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, HoldMode};
 use super::device::{DeviceError, DeviceSpec};
 use super::force::{ForcePipeline, PipelineConfig, Stages};
 use super::metrics::SessionMetrics;
+use super::timing::{Stage, StageClock, StageTimer, StageTimes};
 
 /// How the network advances each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -244,6 +253,11 @@ pub struct TickOutput {
     pub solve: SolveReport,
     /// Why the force is zero, if it was forced to zero.
     pub fault: Option<Fault>,
+    /// How long each stage of the tick took (ns): zero for a stage that
+    /// did not run (the step of a tick without physics, the stages after a
+    /// fault, every stage of a tick refused for bad input or a latched
+    /// fault) and for every stage under [`StageClock::Off`].
+    pub stage_times: StageTimes,
 }
 
 /// A tissue, a tool and a device: the haptic simulation of one tick.
@@ -262,6 +276,7 @@ pub struct HapticScene<T: Real> {
     in_contact: bool,
     latched: Option<Fault>,
     injected: Option<InjectedFault>,
+    stage_clock: StageClock,
 }
 
 impl<T: Real> HapticScene<T> {
@@ -344,6 +359,7 @@ impl<T: Real> HapticScene<T> {
             in_contact: false,
             latched: None,
             injected: None,
+            stage_clock: StageClock::default(),
             cnn,
             config,
             index,
@@ -397,6 +413,19 @@ impl<T: Real> HapticScene<T> {
         self.latched
     }
 
+    /// The clock of the stage timers ([`StageClock::Monotonic`] unless
+    /// set).
+    pub fn stage_clock(&self) -> StageClock {
+        self.stage_clock
+    }
+
+    /// Sets the clock of the stage timers: [`StageClock::Off`] reads no
+    /// clock (every [`TickOutput::stage_times`] is zero),
+    /// [`StageClock::Custom`] a caller's nanosecond counter.
+    pub fn set_stage_clock(&mut self, clock: StageClock) {
+        self.stage_clock = clock;
+    }
+
     /// Plants a fault that acts on the next tick.
     pub fn inject_fault(&mut self, fault: InjectedFault) {
         self.injected = Some(fault);
@@ -431,6 +460,9 @@ impl<T: Real> HapticScene<T> {
         self.run_tick(device_position_m, dt_s, false)
     }
 
+    /// The tick as its ordered stages, each inside its [`StageTimer`]:
+    /// read, collide, step, react, render (see the module docs). A fault
+    /// returns at once with the times of the stages that ran.
     fn run_tick(&mut self, device_m: [f64; 3], dt_s: f64, physics: bool) -> TickOutput {
         let mut out = TickOutput::default();
         if let Some(f) = self.latched {
@@ -439,13 +471,50 @@ impl<T: Real> HapticScene<T> {
         if !(device_m.iter().all(|x| x.is_finite()) && dt_s.is_finite() && dt_s > 0.0) {
             return self.faulted(out, Fault::NonFiniteInput, dt_s);
         }
-        // 1. Read.
+        let mut timer = StageTimer::new(self.stage_clock);
+        let (device_scene, c) = timer.time(Stage::Read, || self.read(device_m, dt_s));
+        out.tool_center_m = c;
+        let max_u2 = timer.time(Stage::Collide, || self.collide(c, &mut out));
+        self.plant_injected_fault();
+        if physics {
+            out.solve = timer.time(Stage::Step, || self.step(dt_s));
+            if !out.solve.relative_residual.is_finite() {
+                out.stage_times = timer.times();
+                return self.faulted(out, Fault::NonFiniteState, dt_s);
+            }
+        } else {
+            // No step: the held cells are put onto the tool kinematically,
+            // the end of the collision.
+            timer.time(Stage::Collide, || {
+                self.contacts.apply_targets(&mut self.cnn);
+            });
+        }
+        let raw = timer.time(Stage::React, || self.react(c, max_u2, &mut out));
+        let Some(raw) = raw else {
+            out.stage_times = timer.times();
+            return self.faulted(out, Fault::NonFiniteForce, dt_s);
+        };
+        timer.time(Stage::Render, || {
+            self.render(raw, c, device_scene, dt_s, &mut out);
+        });
+        out.stage_times = timer.times();
+        out
+    }
+
+    /// Stage 1, read: the device position in the scene and the tool
+    /// centre (the proxy when coupled).
+    fn read(&mut self, device_m: [f64; 3], dt_s: f64) -> ([f64; 3], [f64; 3]) {
         let device_scene = self.pipeline.to_scene(device_m);
         let c = self
             .pipeline
             .tool_center(device_scene, self.last_raw_n, self.in_contact, dt_s);
-        out.tool_center_m = c;
-        // 2. Collide.
+        (device_scene, c)
+    }
+
+    /// Stage 2, collide: held cells carried onto the contact sphere around
+    /// `c`, the surface query, touching cells engaged. Returns the largest
+    /// squared displacement seen among the visited cells (m^2).
+    fn collide(&mut self, c: [f64; 3], out: &mut TickOutput) -> f64 {
         let r_c = self.contact_radius_m;
         self.contacts.carry(&mut self.cnn, c, r_c);
         let reach = r_c + self.margin_m;
@@ -479,7 +548,12 @@ impl<T: Real> HapticScene<T> {
         }
         out.engaged = engaged;
         self.metrics.contact_overflow = self.contacts.overflow;
-        // 3. Step.
+        max_u2
+    }
+
+    /// Plants the model faults of [`HapticScene::inject_fault`] before the
+    /// step (a planted [`InjectedFault::NanForce`] waits for the reaction).
+    fn plant_injected_fault(&mut self) {
         match self.injected.take() {
             Some(InjectedFault::NanDisplacement(n)) => {
                 self.cnn.set_displacement(n, [f64::NAN; 3]);
@@ -488,18 +562,21 @@ impl<T: Real> HapticScene<T> {
             Some(InjectedFault::NanForce) => self.injected = Some(InjectedFault::NanForce),
             None => {}
         }
-        if !physics {
-            self.contacts.apply_targets(&mut self.cnn);
-        } else {
-            out.solve = match self.config.mode {
-                StepMode::Dynamic => self.cnn.step(dt_s, &self.config.solve),
-                StepMode::QuasiStatic => self.cnn.solve_static(&self.config.solve),
-            };
-            if !out.solve.relative_residual.is_finite() {
-                return self.faulted(out, Fault::NonFiniteState, dt_s);
-            }
+    }
+
+    /// Stage 3, step: one dynamic step of `dt_s` or a static solve, within
+    /// the tick's iteration budget.
+    fn step(&mut self, dt_s: f64) -> SolveReport {
+        match self.config.mode {
+            StepMode::Dynamic => self.cnn.step(dt_s, &self.config.solve),
+            StepMode::QuasiStatic => self.cnn.solve_static(&self.config.solve),
         }
-        // 4. React.
+    }
+
+    /// Stage 4, react: the release rule and the tissue's force on the tool
+    /// (N, scene frame); `None` when it is not finite. Updates the
+    /// collision margin from `max_u2` (m^2) and the held cells.
+    fn react(&mut self, c: [f64; 3], max_u2: f64, out: &mut TickOutput) -> Option<[f64; 3]> {
         let res = self.contacts.resolve(&mut self.cnn, c);
         let mut raw = res.force_n;
         if self.injected.take() == Some(InjectedFault::NanForce) {
@@ -512,12 +589,24 @@ impl<T: Real> HapticScene<T> {
         out.kept = res.kept;
         out.indentation_m = res.indentation_m;
         if !(raw.iter().all(|x| x.is_finite()) && res.indentation_m.is_finite()) {
-            return self.faulted(out, Fault::NonFiniteForce, dt_s);
+            return None;
         }
         let h = self.cnn.grid().spacing_m();
         let seen = max_u2.sqrt().max(res.indentation_m);
         self.margin_m = seen.min(self.margin_cap_m) + 0.5 * h;
-        // 5. Render.
+        Some(raw)
+    }
+
+    /// Stage 5, render: the force pipeline from the raw force `raw` (N) to
+    /// the device's force, and the session metrics.
+    fn render(
+        &mut self,
+        raw: [f64; 3],
+        c: [f64; 3],
+        device_scene: [f64; 3],
+        dt_s: f64,
+        out: &mut TickOutput,
+    ) {
         out.stages = self
             .pipeline
             .render(raw, c, device_scene, out.contact, dt_s);
@@ -532,7 +621,6 @@ impl<T: Real> HapticScene<T> {
             false,
             dt_s,
         );
-        out
     }
 
     /// Zero force for a faulted tick; latches model faults.
