@@ -5,7 +5,10 @@
 //! One tick: read the device, decide the watchdog flags, step the
 //! simulation and the safety stage ([`TickLogic`]), write the force to the
 //! device, push the tick's record to the writer's ring, publish the tool
-//! snapshot (and, every few ticks if asked, the displacement field). No
+//! snapshot (and, every few ticks if asked, the displacement field). A
+//! simulation that times its own stages ([`Simulation::stage_times`], the
+//! haptic scene) has them added to per-stage histograms after the tick,
+//! reported as [`RunReport::stages_us`]. No
 //! locks, allocations, file or log writes happen inside a tick (tested with
 //! a counting allocator in `tests/alloc.rs`).
 //!
@@ -44,7 +47,7 @@ use crate::safety::{
     EventKind, FLAG_DEVICE_OK, FLAG_RESET, FLAG_TIMING_FAULT, SafetyConfig, TickInput, TickLogic,
 };
 use crate::sim::Simulation;
-use crate::stats::{Histogram, Percentiles};
+use crate::stats::{Histogram, Percentiles, StageHistograms, StagePercentiles};
 use crate::triple::{self, Reader, Writer};
 
 /// Errors of the runtime.
@@ -265,6 +268,12 @@ pub struct RunReport {
     pub compute_us: Percentiles,
     /// CPU time of a tick's work (us).
     pub compute_cpu_us: Percentiles,
+    /// The simulation's own stages inside `compute_us` (us): read,
+    /// collide, step, react and render of the haptic scene, each over
+    /// every tick (zero where the stage did not run). Absent (`None`, left
+    /// out of the JSON) for a simulation that does not time its stages.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stages_us: Option<StagePercentiles>,
     /// How late ticks started after their deadline (us).
     pub start_lateness_us: Percentiles,
     /// All overruns (`compute` + `scheduler`).
@@ -317,6 +326,7 @@ struct HapticResult {
     period: Histogram,
     compute: Histogram,
     compute_cpu: Histogram,
+    stages: StageHistograms,
     lateness: Histogram,
     overruns: Overruns,
     late_starts: u64,
@@ -518,6 +528,7 @@ impl Running {
             period_us: h.period.summary_us(),
             compute_us: h.compute.summary_us(),
             compute_cpu_us: h.compute_cpu.summary_us(),
+            stages_us: (h.stages.count() > 0).then(|| h.stages.summary_us()),
             start_lateness_us: h.lateness.summary_us(),
             overruns: h.overruns.total,
             overrun_causes: h.overruns,
@@ -569,6 +580,7 @@ fn haptic_loop(
     let mut period = Histogram::new();
     let mut compute = Histogram::new();
     let mut compute_cpu = Histogram::new();
+    let mut stages = StageHistograms::new();
     let mut lateness = Histogram::new();
     let mut overruns = Overruns::default();
     let (mut late_starts, mut skipped, mut dropped) = (0u64, 0u64, 0u64);
@@ -614,6 +626,7 @@ fn haptic_loop(
             flags,
         };
         let out = logic.step(&input);
+        let stage_times = logic.sim().stage_times();
         device.write(
             &tc,
             &DeviceOutput {
@@ -679,6 +692,9 @@ fn haptic_loop(
 
         compute.record(compute_ns);
         compute_cpu.record(cpu_ns);
+        if let Some(t) = stage_times {
+            stages.record(&t);
+        }
         let late = start - scheduled;
         lateness.record(late);
         if late > late_ns {
@@ -735,6 +751,7 @@ fn haptic_loop(
         period,
         compute,
         compute_cpu,
+        stages,
         lateness,
         overruns,
         late_starts,

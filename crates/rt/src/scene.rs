@@ -13,6 +13,10 @@
 //!   before it overflows to infinity. [`SceneSim::with_runaway_check`]
 //!   turns it off for a model whose scale is set small on purpose.
 //!
+//! Each tick's stage times (`hapticell_core::haptics::timing`) are kept
+//! for [`Simulation::stage_times`], from which the runtime builds the
+//! per-stage percentiles of its report.
+//!
 //! # Threads
 //!
 //! [`SceneSim::with_threads`] gives the scene's network a persistent
@@ -30,6 +34,7 @@ use std::sync::Arc;
 
 use hapticell_core::Real;
 use hapticell_core::exec::ExecHandle;
+use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{self, HapticScene};
 
 use crate::device::{DeviceInput, DeviceSpec};
@@ -45,6 +50,8 @@ pub struct SceneSim<T: Real> {
     runaway_check: bool,
     /// The scenario's non-zero external loads (N), restored by a reset.
     rest_loads_n: Vec<(hapticell_core::NodeId, [f64; 3])>,
+    /// The stage times of the last tick (ns).
+    last_stage_times: StageTimes,
 }
 
 impl<T: Real> SceneSim<T> {
@@ -59,6 +66,7 @@ impl<T: Real> SceneSim<T> {
             pool: None,
             runaway_check: true,
             rest_loads_n: Vec::new(),
+            last_stage_times: StageTimes::default(),
         };
         s.keep_current_loads();
         s
@@ -131,6 +139,7 @@ impl<T: Real> Simulation for SceneSim<T> {
             p.wake();
         }
         let o = self.scene.tick(input.position_m, dt_s);
+        self.last_stage_times = o.stage_times;
         SimOutput {
             force_n: o.force_n,
             contact: o.contact,
@@ -152,6 +161,12 @@ impl<T: Real> Simulation for SceneSim<T> {
 
     fn nodes(&self) -> usize {
         self.scene.cnn().cell_count()
+    }
+
+    /// The scene's stage times of the last tick (kept through a reset, so
+    /// the tick that faulted still reports the stages it ran).
+    fn stage_times(&self) -> Option<StageTimes> {
+        Some(self.last_stage_times)
     }
 
     fn name(&self) -> String {

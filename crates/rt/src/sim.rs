@@ -3,6 +3,8 @@
 //! `hapticell_core`'s haptic scene lives in [`crate::scene`], and
 //! [`SpringWall`] is a tiny stand-in for tests and timing the runtime alone.
 
+use hapticell_core::haptics::timing::StageTimes;
+
 use crate::device::DeviceInput;
 
 /// What one step of the simulation produced.
@@ -43,6 +45,14 @@ pub trait Simulation: Send {
     /// [`Simulation::field_len`]. Must not allocate.
     fn write_field(&self, out: &mut [f32]) {
         let _ = out;
+    }
+    /// How long each stage of the last [`Simulation::tick`] took (ns), for
+    /// simulations that time their stages (the haptic scene does, see
+    /// `hapticell_core::haptics::timing`); `None` (the default) if it does
+    /// not. Called by the haptic thread after every tick: must not
+    /// allocate.
+    fn stage_times(&self) -> Option<StageTimes> {
+        None
     }
 }
 

@@ -1,6 +1,8 @@
 //! Timing statistics of a run: fixed-size histograms (allocated once, before
-//! the first tick) from which the percentiles are read at the end.
+//! the first tick) from which the percentiles are read at the end; one per
+//! stage of the haptic tick in [`StageHistograms`].
 
+use hapticell_core::haptics::timing::{Stage, StageTimes};
 use serde::Serialize;
 
 /// Bins of 100 ns up to this many nanoseconds ...
@@ -134,6 +136,81 @@ pub struct Percentiles {
     pub mean: f64,
 }
 
+/// One [`Histogram`] per stage of the haptic tick
+/// ([`hapticell_core::haptics::timing::Stage`]); recording a tick's
+/// [`StageTimes`] is O(1) and never allocates.
+#[derive(Debug, Clone, Default)]
+pub struct StageHistograms {
+    stages: [Histogram; 5],
+}
+
+impl StageHistograms {
+    /// Empty histograms (allocates their bins, about 2.4 MB).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one tick's stage times (ns).
+    #[inline]
+    pub fn record(&mut self, t: &StageTimes) {
+        for (h, s) in self.stages.iter_mut().zip(Stage::ALL) {
+            h.record(t.get(s));
+        }
+    }
+
+    /// The histogram of `stage`.
+    pub fn stage(&self, stage: Stage) -> &Histogram {
+        &self.stages[stage as usize]
+    }
+
+    /// Ticks recorded.
+    pub fn count(&self) -> u64 {
+        self.stages[0].count()
+    }
+
+    /// The percentiles of each stage (us).
+    pub fn summary_us(&self) -> StagePercentiles {
+        let p = |s| self.stage(s).summary_us();
+        StagePercentiles {
+            read: p(Stage::Read),
+            collide: p(Stage::Collide),
+            step: p(Stage::Step),
+            react: p(Stage::React),
+            render: p(Stage::Render),
+        }
+    }
+}
+
+/// The percentiles of each stage of the haptic tick, in microseconds
+/// (`{"read": {"p50", "p99", "max", "mean"}, "collide": ..., ...}` in
+/// JSON). A tick on which a stage did not run counts as zero for it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StagePercentiles {
+    /// The device read and the tool centre (us).
+    pub read: Percentiles,
+    /// Collision and contact engagement (us).
+    pub collide: Percentiles,
+    /// The network's step (us).
+    pub step: Percentiles,
+    /// Release rule and contact force (us).
+    pub react: Percentiles,
+    /// The force pipeline (us).
+    pub render: Percentiles,
+}
+
+impl StagePercentiles {
+    /// The percentiles of `stage` (us).
+    pub fn get(&self, stage: Stage) -> &Percentiles {
+        match stage {
+            Stage::Read => &self.read,
+            Stage::Collide => &self.collide,
+            Stage::Step => &self.step,
+            Stage::React => &self.react,
+            Stage::Render => &self.render,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,5 +242,34 @@ mod tests {
         assert!((5_000_000..=5_010_000).contains(&p50), "{p50}");
         assert_eq!(h.quantile_ns(1.0), 3_000_000_000);
         assert_eq!(Histogram::new().quantile_ns(0.5), 0);
+    }
+
+    #[test]
+    fn stage_histograms_keep_stages_apart() {
+        let mut h = StageHistograms::new();
+        for i in 1..=100u64 {
+            h.record(&StageTimes {
+                read_ns: 1_000,
+                collide_ns: 0,
+                step_ns: i * 10_000, // 10 us .. 1 ms
+                react_ns: 2_000,
+                render_ns: 3_000,
+            });
+        }
+        assert_eq!(h.count(), 100);
+        let s = h.summary_us();
+        assert_eq!(s.read.max, 1.0);
+        assert_eq!(s.collide, Percentiles::default());
+        assert!((500.0..=500.1).contains(&s.step.p50), "{:?}", s.step);
+        assert_eq!(s.step.max, 1000.0);
+        assert_eq!(s.get(Stage::React).p99, 2.0);
+        assert_eq!(s.render.mean, 3.0);
+        let v = serde_json::to_value(s).unwrap();
+        for name in ["read", "collide", "step", "react", "render"] {
+            assert!(
+                v[name]["p50"].is_number() && v[name]["p99"].is_number(),
+                "{v}"
+            );
+        }
     }
 }

@@ -1,12 +1,12 @@
 //! The real haptic scene (a CNN box pressed by a sphere) inside the real
-//! loop: force comes back, steady-state ticks allocate nothing, and a
-//! recorded run replays bit for bit.
+//! loop: force comes back, steady-state ticks allocate nothing, a
+//! recorded run replays bit for bit, and the stage times are reported.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use hapticell_core::haptics::{HapticScene, SceneConfig};
+use hapticell_core::haptics::{HapticScene, SceneConfig, Stage};
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{ScriptedDevice, Trajectory};
@@ -118,4 +118,58 @@ fn scene_in_the_loop_allocates_nothing_and_replays_exactly() {
     let original = std::fs::read(dir.join("force.csv")).unwrap();
     assert!(original == replayed, "replay differs");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The scene's stage timers reach the run report: per-stage percentiles
+/// inside the tick's compute time, in `stats.json` as `stages_us`; a
+/// simulation without stage timers has none.
+#[test]
+fn stage_times_are_reported_inside_the_compute_time() {
+    let cfg = || RunConfig {
+        rate_hz: 1000.0,
+        duration_s: Some(0.4),
+        rt: RtPolicy {
+            fifo_priority: None,
+            lock_memory: false,
+            pin: PinPolicy::Off,
+        },
+        ..RunConfig::default()
+    };
+    let run = runtime::start(Box::new(scene()), Box::new(device()), cfg()).unwrap();
+    let (report, _) = run.join().unwrap();
+    let st = report.stages_us.expect("the scene times its stages");
+    let c = report.compute_us;
+    let mut mean_sum = 0.0;
+    for stage in Stage::ALL {
+        let p = st.get(stage);
+        assert!(
+            0.0 <= p.p50 && p.p50 <= p.p99 && p.p99 <= p.max,
+            "{stage:?}: {p:?}"
+        );
+        // Each stage of a tick lies inside that tick's compute window
+        // (same monotonic clock; maxima are exact).
+        assert!(
+            p.max <= c.max,
+            "{stage:?} max {} > compute max {}",
+            p.max,
+            c.max
+        );
+        mean_sum += p.mean;
+    }
+    // Means are exact and add up: the stages fit in the tick on average.
+    assert!(mean_sum <= c.mean * (1.0 + 1e-9), "{mean_sum} > {}", c.mean);
+    assert!(st.step.max > 0.0, "{st:?}");
+    let v = serde_json::to_value(&report).unwrap();
+    for name in ["read", "collide", "step", "react", "render"] {
+        for k in ["p50", "p99", "max"] {
+            assert!(v["stages_us"][name][k].is_number(), "{name}.{k}: {v}");
+        }
+    }
+
+    let wall = hapticell_rt::sim::SpringWall::new(0.0, 500.0);
+    let run = runtime::start(Box::new(wall), Box::new(device()), cfg()).unwrap();
+    let (report, _) = run.join().unwrap();
+    assert!(report.stages_us.is_none());
+    let v = serde_json::to_value(&report).unwrap();
+    assert!(v.get("stages_us").is_none(), "{v}");
 }
