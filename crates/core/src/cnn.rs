@@ -713,15 +713,19 @@ impl<T: Real> Cnn<T> {
     pub(crate) fn saturate(&mut self) -> usize {
         let s = self.scale;
         let mut n = 0;
-        // Over the plan's runs: contiguous slices of exactly the cells.
-        for r in self.plan.node_runs() {
+        // Over the plan's spans: contiguous slices of exactly the cells.
+        for r in self.plan.node_spans() {
             for a in 0..3 {
+                // Branch-free (a clamp and a count), so it vectorises.
                 for x in &mut self.state.u.c[a][r.clone()] {
-                    let over = (*x > s) as usize + (*x < -s) as usize;
-                    n += over;
-                    if over != 0 {
-                        *x = if *x > s { s } else { -s };
-                    }
+                    n += (*x > s) as usize + (*x < -s) as usize;
+                    *x = if *x > s {
+                        s
+                    } else if *x < -s {
+                        -s
+                    } else {
+                        *x
+                    };
                 }
             }
         }

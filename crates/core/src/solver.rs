@@ -147,28 +147,39 @@ impl<T: Real> Cnn<T> {
         let third = T::of(1.0 / 3.0);
         let four = T::of(4.0);
         let (tdt, half, three) = (T::of(dt), T::of(0.5), T::of(3.0));
-        // ubar into state.ubar, vbar into work.p; then B * inputs + F into bias.
-        // (Element-wise loops run over the plan's runs of consecutive cells:
-        // contiguous slices, vectorised; the same values as a loop over
-        // the cell list.)
+        // One pass over the cells (the plan's runs of consecutive cells:
+        // contiguous slices, vectorised), per node and component:
+        //   ubar, vbar (into state.ubar, work.p) from u_n, u_(n-1), v_n, v_(n-1);
+        //   the history shift u_prev <- u_n, v_prev <- v_n;
+        //   the warm start u <- u_n + dt (3 v_n - v_(n-1)) / 2 (v_n after
+        //   a restart), then the prescribed values at fixed components.
+        // Then B * inputs + F into bias (needs ubar at the neighbours).
         {
             let st = &mut self.state;
             let vbar = &mut self.work.p;
-            for r in self.plan.node_runs() {
-                for a in 0..3 {
-                    let (ub, vb) = (&mut st.ubar.c[a][r.clone()], &mut vbar.c[a][r.clone()]);
-                    let (u, up) = (&st.u.c[a][r.clone()], &st.u_prev.c[a][r.clone()]);
-                    let (v, vp) = (&st.v.c[a][r.clone()], &st.v_prev.c[a][r.clone()]);
-                    if bdf1 {
-                        ub.copy_from_slice(u);
-                        vb.copy_from_slice(v);
-                    } else {
-                        for k in 0..ub.len() {
-                            ub[k] = (four * u[k] - up[k]) * third;
-                            vb[k] = (four * v[k] - vp[k]) * third;
-                        }
-                    }
-                }
+            let (fixed, target) = (&self.fixed, &self.target);
+            let coef = BdfCoef {
+                dt: tdt,
+                third,
+                four,
+                half,
+                three,
+            };
+            for a in 0..3 {
+                bdf_prepass(
+                    &self.plan,
+                    bdf1,
+                    coef,
+                    1u8 << a,
+                    (fixed, &target.c[a], &st.v.c[a]),
+                    (
+                        &mut st.ubar.c[a],
+                        &mut vbar.c[a],
+                        &mut st.u.c[a],
+                        &mut st.u_prev.c[a],
+                        &mut st.v_prev.c[a],
+                    ),
+                );
             }
         }
         let vop = Operator {
@@ -203,39 +214,10 @@ impl<T: Real> Cnn<T> {
                 }
             }
         }
-        // Shift the history: u_prev <- u_n, v_prev <- v_n; warm start from
-        // the extrapolation (the previous velocity is the current one after
-        // a restart).
-        self.state.u_prev.copy_from(&self.state.u);
-        {
-            let st = &mut self.state;
-            for r in self.plan.node_runs() {
-                for a in 0..3 {
-                    let u = &mut st.u.c[a][r.clone()];
-                    let (v, vp) = (&st.v.c[a][r.clone()], &st.v_prev.c[a][r.clone()]);
-                    for k in 0..u.len() {
-                        let slope = if bdf1 {
-                            v[k]
-                        } else {
-                            half * (three * v[k] - vp[k])
-                        };
-                        u[k] += tdt * slope;
-                    }
-                }
-            }
-        }
-        self.state.v_prev.copy_from(&self.state.v);
-        self.apply_targets();
         let report = self.relax(opts);
         let st = &mut self.state;
-        for r in self.plan.node_runs() {
-            for a in 0..3 {
-                let v = &mut st.v.c[a][r.clone()];
-                let (u, ub) = (&st.u.c[a][r.clone()], &st.ubar.c[a][r.clone()]);
-                for k in 0..v.len() {
-                    v[k] = tcv * (u[k] - ub[k]);
-                }
-            }
+        for a in 0..3 {
+            bdf_velocity(&self.plan, tcv, &mut st.v.c[a], &st.u.c[a], &st.ubar.c[a]);
         }
         self.time_s += dt;
         self.steps += 1;
@@ -678,6 +660,82 @@ impl<T: Real> Cnn<T> {
     }
 }
 
+/// The constants of [`bdf_prepass`].
+#[derive(Clone, Copy)]
+struct BdfCoef<T> {
+    dt: T,
+    third: T,
+    four: T,
+    half: T,
+    three: T,
+}
+
+/// The element-wise start of a dynamic step on the plan's cells, one
+/// component (see [`Cnn::step`]): `ubar`, `vbar`, the history shift, the
+/// warm start, the prescribed values where `fixed & bit`. A function of
+/// its own so that the whole-field slices are known not to alias (the
+/// loops over each span of consecutive cells vectorise).
+#[inline(never)]
+#[allow(clippy::type_complexity)]
+fn bdf_prepass<T: Real>(
+    plan: &Plan,
+    bdf1: bool,
+    c: BdfCoef<T>,
+    bit: u8,
+    (fixed, target, v): (&[u8], &[T], &[T]),
+    (ubar, vbar, u, u_prev, v_prev): (&mut [T], &mut [T], &mut [T], &mut [T], &mut [T]),
+) {
+    for r in plan.node_spans() {
+        let ub = &mut ubar[r.clone()];
+        let n = ub.len();
+        let (vb, u, up, v, vp, fx, tg) = (
+            &mut vbar[r.start..r.start + n],
+            &mut u[r.start..r.start + n],
+            &mut u_prev[r.start..r.start + n],
+            &v[r.start..r.start + n],
+            &mut v_prev[r.start..r.start + n],
+            &fixed[r.start..r.start + n],
+            &target[r.start..r.start + n],
+        );
+        // (Two loops, so that neither has a branch on bdf1.)
+        if bdf1 {
+            for k in 0..n {
+                let (un, vn) = (u[k], v[k]);
+                ub[k] = un;
+                vb[k] = vn;
+                up[k] = un;
+                vp[k] = vn;
+                let (warm, t) = (un + c.dt * vn, tg[k]);
+                u[k] = if fx[k] & bit != 0 { t } else { warm };
+            }
+        } else {
+            for k in 0..n {
+                let (un, vn, upk, vpk) = (u[k], v[k], up[k], vp[k]);
+                ub[k] = (c.four * un - upk) * c.third;
+                vb[k] = (c.four * vn - vpk) * c.third;
+                up[k] = un;
+                vp[k] = vn;
+                let (warm, t) = (un + c.dt * (c.half * (c.three * vn - vpk)), tg[k]);
+                u[k] = if fx[k] & bit != 0 { t } else { warm };
+            }
+        }
+    }
+}
+
+/// `v = cv (u - ubar)` on the plan's cells, one component (its own
+/// function, as [`bdf_prepass`]).
+#[inline(never)]
+fn bdf_velocity<T: Real>(plan: &Plan, cv: T, v: &mut [T], u: &[T], ubar: &[T]) {
+    for r in plan.node_spans() {
+        for (v, (u, ub)) in v[r.clone()]
+            .iter_mut()
+            .zip(u[r.clone()].iter().zip(&ubar[r]))
+        {
+            *v = cv * (*u - *ub);
+        }
+    }
+}
+
 impl Cnn<f32> {
     /// [`Cnn::static_sweep`] on the fast path: the same sweep with the
     /// network's [`crate::kernel::fast::Plan`]; run it with
@@ -1067,7 +1125,19 @@ impl Cnn<f32> {
         };
         let cells = &lattice.cells;
         let u = &mut state.u;
-        let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+        // r = b - K u, z = D^-1 r, p = z and r . z in one pass.
+        let (rr, mut rz) = plan.residual_precondition(
+            &op,
+            fixed,
+            block_inv,
+            diag_inv,
+            bias,
+            u,
+            &mut work.r,
+            &mut work.z,
+            &mut work.p,
+            exec,
+        );
         if reference <= flush_floor::<f32>() || !reference.is_finite() {
             for &p in cells {
                 let p = p as usize;
@@ -1089,9 +1159,6 @@ impl Cnn<f32> {
         let mut restarts = 0;
         while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
             restarts += 1;
-            plan.precondition(tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z, exec);
-            work.p.copy_from(&work.z);
-            let mut rz = plan.dot(&work.r, &work.z, exec);
             let mut broke_down = false;
             while it < opts.max_iterations {
                 it += 1;
@@ -1115,14 +1182,35 @@ impl Cnn<f32> {
                     exec,
                 );
                 rel = rr.sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() {
+                if rel <= opts.tolerance || !rel.is_finite() || it >= opts.max_iterations {
+                    // (No new direction after the budget's last step.)
                     break;
                 }
                 let beta = rz_new / rz;
                 rz = rz_new;
                 plan.xpby(&work.z, beta as f32, &mut work.p, exec);
             }
-            let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
+            if !broke_down && rel.is_finite() && rel > opts.tolerance {
+                // The budget is spent (a haptic tick's usual end): the
+                // recurrence's residual is reported, and the true one,
+                // which only a restart would use, costs no operator apply.
+                break;
+            }
+            // Converged by the recurrence, or broke down: the true
+            // residual confirms (and restarts from it, with z and p).
+            let (rr, rz0) = plan.residual_precondition(
+                &op,
+                fixed,
+                block_inv,
+                diag_inv,
+                bias,
+                u,
+                &mut work.r,
+                &mut work.z,
+                &mut work.p,
+                exec,
+            );
+            rz = rz0;
             rel = rr.sqrt() / reference;
             if broke_down || !rel.is_finite() {
                 break;
@@ -1193,5 +1281,44 @@ mod tests {
         cnn.apply_targets();
         assert!(cnn.reference_norm().is_nan());
         assert!(cnn.reference_norm_fast().is_nan());
+    }
+
+    /// When a step spends its whole iteration budget (a haptic tick's
+    /// usual end), the reported residual is CG's recurrence residual, not
+    /// a recomputed one: it must match the true `||b - K u|| / ||b - K u_D||`
+    /// of the state left, step after step, to within f32 round-off.
+    #[test]
+    fn budget_end_residual_is_the_true_residual() {
+        let grid = Grid::new_box([0.0; 3], 0.01, [10, 8, 6], Material::liver()).unwrap();
+        let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
+        for c in cnn.cells_in(&Region::Box {
+            min: [-1.0; 3],
+            max: [1.0, 1.0, 0.0],
+        }) {
+            cnn.fix(c, Components::ALL, [0.0; 3]);
+        }
+        let top = cnn.nearest_cell([0.05, 0.04, 0.06]).unwrap();
+        cnn.fix(top, Components::ALL, [0.0, 0.0, -2e-3]);
+        let side = cnn.nearest_cell([0.1, 0.04, 0.03]).unwrap();
+        cnn.set_force(side, [-0.05, 0.0, 0.0]);
+        for budget in [1usize, 3] {
+            let opts = SolveOptions {
+                max_iterations: budget,
+                tolerance: 1e-9,
+                ..SolveOptions::default()
+            };
+            for _ in 0..20 {
+                let rep = cnn.step(1e-3, &opts);
+                assert_eq!(rep.iterations, budget);
+                assert!(!rep.converged);
+                let reference = cnn.reference_norm();
+                let true_rel = cnn.residual_fast().sqrt() / reference;
+                assert!(
+                    (rep.relative_residual - true_rel).abs() <= 1e-3 * true_rel + 1e-6,
+                    "budget {budget}: reported {} vs true {true_rel}",
+                    rep.relative_residual
+                );
+            }
+        }
     }
 }

@@ -220,6 +220,43 @@ fn check_all(pb: &Problem, tol: f64) {
                 (f_rr - r_rr).abs() <= tol * 100.0 * (1.0 + r_rr),
                 "rr {f_rr} vs {r_rr}, {ctx}"
             );
+            // residual + precondition + copy + r . z in one pass
+            let mut r_zr = Field3::zeros(n);
+            kernel::precondition(
+                &pb.cells,
+                &pb.tpl,
+                &pb.block_inv,
+                &pb.diag_inv,
+                &pb.fixed,
+                &r_r,
+                &mut r_zr,
+            );
+            let r_rz = kernel::dot(&pb.cells, &r_r, &r_zr);
+            let (mut f_r2, mut f_z2, mut f_p2) =
+                (Field3::zeros(n), Field3::zeros(n), Field3::zeros(n));
+            let (f_rr2, f_rz2) = plan.residual_precondition(
+                &op,
+                &pb.fixed,
+                &pb.block_inv,
+                &pb.diag_inv,
+                &pb.b,
+                &pb.x,
+                &mut f_r2,
+                &mut f_z2,
+                &mut f_p2,
+                exec,
+            );
+            assert!(
+                field_err(&pb.cells, &f_r2, &r_r) < tol,
+                "fused residual, {ctx}"
+            );
+            assert!(field_err(&pb.cells, &f_z2, &r_zr) < tol, "fused z, {ctx}");
+            assert_eq!(f_p2, f_z2, "fused p = z, {ctx}");
+            assert!(
+                (f_rr2 - r_rr).abs() <= tol * 100.0 * (1.0 + r_rr)
+                    && (f_rz2 - r_rz).abs() <= tol * 100.0 * (1.0 + r_rz.abs()),
+                "fused sums {f_rr2} {f_rz2} vs {r_rr} {r_rz}, {ctx}"
+            );
             // sweep, with a saturation that bites on some cells
             for scale in [1e6f32, 0.8] {
                 let s = pb.sweep(scale);

@@ -240,6 +240,9 @@ pub struct Plan {
     /// (and the end, at `templates`).
     block_starts: Vec<u32>,
     blocks: Vec<Block>,
+    /// Maximal ranges of consecutive cells (runs of any templates that
+    /// touch), for element-wise loops.
+    spans: Vec<[u32; 2]>,
     cells: usize,
     /// Smallest and largest padded cell index + 1 (0, 0 if no cell).
     node_lo: usize,
@@ -348,6 +351,13 @@ impl Plan {
             }
         }
         block_starts.push(blocks.len() as u32);
+        let mut spans: Vec<[u32; 2]> = Vec::new();
+        for &p in cells {
+            match spans.last_mut() {
+                Some(s) if s[1] == p => s[1] += 1,
+                _ => spans.push([p, p + 1]),
+            }
+        }
         let (node_lo, node_hi) = match (cells.first(), cells.last()) {
             (Some(&a), Some(&b)) => (a as usize, b as usize + 1),
             _ => (0, 0),
@@ -360,6 +370,7 @@ impl Plan {
             entries,
             block_starts,
             blocks,
+            spans,
             cells: cells.len(),
             node_lo,
             node_hi,
@@ -446,6 +457,15 @@ impl Plan {
         self.runs
             .iter()
             .map(|r| r.start as usize..(r.start + r.len) as usize)
+    }
+
+    /// Every maximal range of consecutive cells (whatever their
+    /// templates), in cell order: element-wise loops over these slices
+    /// visit exactly the cells, in fewer and longer pieces than
+    /// [`Plan::node_runs`] (on the 20 cm liver about five times fewer), so
+    /// that more of each loop runs in its vectorised body.
+    pub fn node_spans(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        self.spans.iter().map(|s| s[0] as usize..s[1] as usize)
     }
 
     /// The nonzero neighbour blocks of template `t`.
@@ -978,6 +998,75 @@ impl Epi for ApplyEpi<'_, '_> {
     }
 }
 
+/// `r = b - A x`, `z = D^-1 r`, `p = z`, zero at fixed components;
+/// `(||r||^2, r . z)`: the start of a conjugate-gradient solve in one pass.
+struct ResidualPrecEpi<'a, 'b> {
+    op: &'a Operator<'a, f32>,
+    fixed: &'a [Mask],
+    block_inv: &'a [[f32; 9]],
+    diag_inv: &'a [[f32; 3]],
+    b: &'a Field3<f32>,
+    x: &'a Field3<f32>,
+    r: FieldSliceMut<'b, f32>,
+    z: FieldSliceMut<'b, f32>,
+    p: FieldSliceMut<'b, f32>,
+    rr: Acc,
+    rz: Acc,
+}
+
+impl Epi for ResidualPrecEpi<'_, '_> {
+    #[inline(always)]
+    fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], skip: usize) {
+        let (free, none) = masks::<W>(self.fixed, p);
+        let q = p - self.r.base;
+        let mut rv = [[0.0f32; W]; 3];
+        for a in 0..3 {
+            let b = lanes::<W>(&self.b.c[a], p);
+            for l in 0..W {
+                rv[a][l] = keep(b[l] - kv[a].0[l], free[a][l]);
+            }
+            self.r.c[a][q..q + W].copy_from_slice(&rv[a]);
+        }
+        let (bi, d) = (&self.block_inv[t], &self.diag_inv[t]);
+        let mut zv = [[0.0f32; W]; 3];
+        for a in 0..3 {
+            for l in 0..W {
+                let full =
+                    bi[3 * a] * rv[0][l] + bi[3 * a + 1] * rv[1][l] + bi[3 * a + 2] * rv[2][l];
+                zv[a][l] = pick(full, keep(d[a] * rv[a][l], free[a][l]), none[l]);
+            }
+            self.z.c[a][q..q + W].copy_from_slice(&zv[a]);
+            self.p.c[a][q..q + W].copy_from_slice(&zv[a]);
+        }
+        self.rr.sq(&rv, skip);
+        self.rz.dot(&rv, &zv, skip);
+    }
+
+    #[inline(always)]
+    fn scalar(&mut self, p: usize, blocks: &[Block]) {
+        // SAFETY: as in ApplyEpi::scalar.
+        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
+        let m = self.fixed[p];
+        let t = self.op.tpl[p] as usize;
+        let q = p - self.r.base;
+        let rv: [f32; 3] = std::array::from_fn(|a| {
+            if m & (1 << a) != 0 {
+                0.0
+            } else {
+                self.b.c[a][p] - v[a]
+            }
+        });
+        let zv = precondition_one(m, &self.block_inv[t], &self.diag_inv[t], rv);
+        for a in 0..3 {
+            self.r.c[a][q] = rv[a];
+            self.z.c[a][q] = zv[a];
+            self.p.c[a][q] = zv[a];
+            self.rr.add(rv[a] as f64 * rv[a] as f64);
+            self.rz.add(rv[a] as f64 * zv[a] as f64);
+        }
+    }
+}
+
 /// `r = b - A x`, zero at fixed components; `||r||^2`.
 struct ResidualEpi<'a, 'b> {
     op: &'a Operator<'a, f32>,
@@ -1277,6 +1366,54 @@ impl Plan {
             };
             run_chunk(self, op.table, op.tpl, x, i, &mut e);
             e.rr.total()
+        })
+    }
+
+    /// The start of a preconditioned conjugate-gradient solve in one pass:
+    /// `r = b - A x`, `z = D^-1 r`, `p = z` on the plan's cells (zero at
+    /// fixed components); returns `(r . r, r . z)`. Equal to
+    /// [`Plan::residual`], [`Plan::precondition`], a copy and
+    /// [`Plan::dot`], up to summation order.
+    #[allow(clippy::too_many_arguments)]
+    pub fn residual_precondition(
+        &self,
+        op: &Operator<'_, f32>,
+        fixed: &[Mask],
+        block_inv: &[[f32; 9]],
+        diag_inv: &[[f32; 3]],
+        b: &Field3<f32>,
+        x: &Field3<f32>,
+        r: &mut Field3<f32>,
+        z: &mut Field3<f32>,
+        p: &mut Field3<f32>,
+        exec: &dyn Executor,
+    ) -> (f64, f64) {
+        let (rs, zs, ps) = (FieldShare::new(r), FieldShare::new(z), FieldShare::new(p));
+        reduce2(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, one task each.
+            let (ro, zo, po) = unsafe {
+                (
+                    rs.range(nr.start, nr.end),
+                    zs.range(nr.start, nr.end),
+                    ps.range(nr.start, nr.end),
+                )
+            };
+            let mut e = ResidualPrecEpi {
+                op,
+                fixed,
+                block_inv,
+                diag_inv,
+                b,
+                x,
+                r: ro,
+                z: zo,
+                p: po,
+                rr: Acc::ZERO,
+                rz: Acc::ZERO,
+            };
+            run_chunk(self, op.table, op.tpl, x, i, &mut e);
+            (e.rr.total(), e.rz.total())
         })
     }
 
