@@ -73,6 +73,30 @@ fn quick_json_has_every_case() {
         positive(&c["max"], "max"),
     );
     assert!(p50 <= p99 && p99 <= max, "{c}");
+    // Each stage of the tick from the scene's own timers: there, ordered,
+    // non-negative, and together inside the tick (means are exact and add
+    // up; the stage timers and the tick's timer read the same clock).
+    let st = &liver["stages_us"];
+    let mut mean_sum = 0.0;
+    for name in ["read", "collide", "step", "react", "render"] {
+        let p = &st[name];
+        let q = |k: &str| {
+            p[k].as_f64()
+                .unwrap_or_else(|| panic!("stages_us.{name}.{k}: {st}"))
+        };
+        assert!(
+            0.0 <= q("p50") && q("p50") <= q("p99") && q("p99") <= q("max"),
+            "{name}: {p}"
+        );
+        assert!(q("max") <= max, "{name} max above the tick's: {p} vs {c}");
+        mean_sum += q("mean");
+    }
+    let mean = positive(&c["mean"], "mean");
+    assert!(
+        mean_sum <= mean * (1.0 + 1e-9),
+        "stages {mean_sum} us > tick {mean} us"
+    );
+    positive(&st["step"]["max"], "stages_us.step.max");
     // The quick liver is small: the step load converges within the limit.
     let k = liver["residual_ticks"].as_u64().expect("residual_ticks");
     assert!((1..=200).contains(&k), "{k}");
@@ -109,6 +133,17 @@ fn only_and_table() {
     let s = String::from_utf8(out.stdout).unwrap();
     assert!(s.contains("M node-sweeps/s"), "{s}");
     assert!(!s.contains("memory:"), "{s}");
+    // The liver table has its per-stage line, stages in tick order.
+    let out = hapticell(&["bench", "--quick", "--only", "liver"]);
+    assert!(out.status.success());
+    let s = String::from_utf8(out.stdout).unwrap();
+    let line = s
+        .lines()
+        .find(|l| l.contains("tick stages us (p50 / p99):"))
+        .unwrap_or_else(|| panic!("no stage line: {s}"));
+    let at = |w: &str| line.find(w).unwrap_or_else(|| panic!("{w}: {line}"));
+    assert!(at(" read ") < at(" collide ") && at(" collide ") < at(" step "));
+    assert!(at(" step ") < at(" react ") && at(" react ") < at(" render "));
 }
 
 #[test]

@@ -864,6 +864,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     let end = setup.path.end_s();
     let mut times = Vec::with_capacity(o.ticks);
     let mut cpu = Vec::with_capacity(o.ticks);
+    // Per stage of the tick (read, collide, step, react, render), from the
+    // scene's own stage timers (us).
+    use hapticell_core::haptics::timing::Stage;
+    let mut stage_times: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(o.ticks));
     let mut contact_ticks = 0usize;
     let mut max_force: f64 = 0.0;
     let t_all = Instant::now();
@@ -879,6 +883,11 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         let out = sim.tick(&input, dt);
         times.push(t.elapsed().as_secs_f64() * 1e6);
         cpu.push((process_cpu_s() - c) * 1e6);
+        if let Some(st) = sim.stage_times() {
+            for (v, s) in stage_times.iter_mut().zip(Stage::ALL) {
+                v.push(st.get(s) as f64 / 1e3);
+            }
+        }
         contact_ticks += usize::from(out.contact);
         let f = out.force_n;
         max_force = max_force.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
@@ -902,6 +911,19 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "liver: tick compute p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us over {} ticks",
         times.len()
     ));
+    let mut stages_us = serde_json::Map::new();
+    for (v, s) in stage_times.iter_mut().zip(Stage::ALL) {
+        v.sort_by(f64::total_cmp);
+        stages_us.insert(
+            s.name().into(),
+            json!({
+                "p50": quantile(v, 0.5),
+                "p99": quantile(v, 0.99),
+                "max": v.last().copied(),
+                "mean": v.iter().sum::<f64>() / v.len().max(1) as f64,
+            }),
+        );
+    }
     Ok(json!({
         "source": setup.source,
         "nodes": nodes,
@@ -923,6 +945,8 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "compute_us": {"p50": p50, "p99": p99, "max": max, "mean": mean},
         "compute_cpu_us": cpu_us,
         "compute_cpu_note": "CPU time of the whole process per tick (all threads, workers' spinning included)",
+        "stages_us": stages_us,
+        "stages_note": "each stage of the tick from the scene's own stage timers (hapticell_core::haptics::timing), percentiles over the same ticks as compute_us; the stages sum to a little less than the tick (the glue between them, waking the workers)",
         "ticks": times.len(),
         "contact_ticks": contact_ticks,
         "max_force_n": max_force,
@@ -1336,6 +1360,21 @@ fn table(v: &Value) -> String {
             f(&cc["p99"]),
             f(&cc["max"])
         );
+        let st = &l["stages_us"];
+        if st.is_object() {
+            let _ = write!(s, "  tick stages us (p50 / p99):");
+            for stage in hapticell_core::haptics::timing::Stage::ALL {
+                let p = &st[stage.name()];
+                let _ = write!(
+                    s,
+                    "  {} {:.1} / {:.1}",
+                    stage.name(),
+                    f(&p["p50"]),
+                    f(&p["p99"])
+                );
+            }
+            let _ = writeln!(s);
+        }
         let ticks = |k: &Value| match k.as_u64() {
             Some(t) => t.to_string(),
             None => format!("not within {} ticks", l["residual_tick_limit"]),

@@ -2,8 +2,10 @@
 //! [--duration S] [--out DIR]`: the real-time haptic loop without a window.
 //!
 //! The scenario's network and tool become a haptic scene stepped by the
-//! runtime's haptic thread (`hapticell_rt`); `stats.json` and `force.csv`
-//! go to the output folder. See `docs/runtime.md`.
+//! runtime's haptic thread (`hapticell_rt`); `stats.json` (with the
+//! per-stage percentiles of the tick, `stages_us`) and `force.csv` go to
+//! the output folder, and the summary prints each stage's p50/p99/max.
+//! See `docs/runtime.md`.
 
 use std::io::IsTerminal;
 use std::net::SocketAddr;
@@ -13,7 +15,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hapticell_core::haptics::{self, HapticScene, SceneConfig};
+use hapticell_core::haptics::{self, HapticScene, SceneConfig, Stage};
 use hapticell_core::{Cnn, Real};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDevice};
@@ -34,8 +36,9 @@ stepped by a haptic thread at a fixed rate on absolute deadlines. The device is 
 [tool] path unless --device says otherwise: `scripted:FILE` (a CSV of t,x,y,z keyframes, linear \
 in between) or `udp:ADDR` (a device bridge speaking the hapticell device protocol, see \
 docs/device-protocol.md; `udp` alone binds 127.0.0.1:47800). Writes stats.json (rate, period and \
-compute percentiles, overruns by cause, watchdog events) and force.csv (t,x,y,z,fx,fy,fz,contact) \
-to the output folder. Ctrl-C stops the run cleanly.",
+compute percentiles, the percentiles of each stage of the tick: read, collide, step, react, \
+render; overruns by cause, watchdog events) and force.csv (t,x,y,z,fx,fy,fz,contact) to the \
+output folder. Ctrl-C stops the run cleanly.",
     after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
 )]
 pub struct RunArgs {
@@ -437,6 +440,18 @@ pub fn print_summary(r: &RunReport, out: &Path) {
         "compute us: p50 {:8.1}  p99 {:8.1}  max {:8.1}",
         r.compute_us.p50, r.compute_us.p99, r.compute_us.max
     );
+    if let Some(st) = &r.stages_us {
+        for stage in Stage::ALL {
+            let p = st.get(stage);
+            println!(
+                "  {:<7} us: p50 {:8.1}  p99 {:8.1}  max {:8.1}",
+                stage.name(),
+                p.p50,
+                p.p99,
+                p.max
+            );
+        }
+    }
     println!(
         "overruns: {} ({} compute, {} scheduler stalls); late starts {}; skipped slots {}",
         r.overruns,
