@@ -488,10 +488,9 @@ trait Epi {
     /// `a` of `T x` for them. Lanes `< skip` were already done by an
     /// earlier vector (write them again, do not count them in sums).
     fn vector<const W: usize>(&mut self, t: usize, p: usize, kv: &[V<W>; 3], skip: usize);
-    /// The reference computation at one cell (runs shorter than the
-    /// narrowest vector); `blocks` are the cell's template's nonzero
-    /// neighbour blocks.
-    fn scalar(&mut self, p: usize, blocks: &[Block]);
+    /// Cell `p` of template `t` outside the vectors (runs shorter than the
+    /// narrowest vector), `v` its row values of `A x`.
+    fn cell(&mut self, p: usize, t: usize, v: [f32; 3]);
 }
 
 /// The operator rows of up to [`GROUP`] vectors of one run.
@@ -606,9 +605,13 @@ unsafe fn chunk_body<const W: usize, const H: usize, const Q: usize, M: Madd, E:
         } else if Q < H && len >= Q {
             unsafe { run_vectors::<Q, M, E>(plan, table, tpl, xp, p0, end, e) };
         } else {
-            let blocks = plan.blocks_of(tpl[p0] as usize);
+            let t = tpl[p0] as usize;
+            let blocks = plan.blocks_of(t);
             for p in p0..end {
-                e.scalar(p, blocks);
+                // SAFETY: the caller guarantees the field covers the cells
+                // and their neighbours; the blocks are the cell's template's.
+                let v = unsafe { apply_cell(&table[t], blocks, x, p) };
+                e.cell(p, t, v);
             }
         }
     }
@@ -906,12 +909,11 @@ fn pick(a: f32, b: f32, mask: u32) -> f32 {
 /// blocks must be those of `p`'s template.
 #[inline(always)]
 unsafe fn apply_cell(
-    op: &Operator<'_, f32>,
+    t: &[f32; TEMPLATE_LEN],
     blocks: &[Block],
     x: &Field3<f32>,
     p: usize,
 ) -> [f32; 3] {
-    let t = &op.table[op.tpl[p] as usize];
     let (xs, ys, zs) = (x.c[0].as_ptr(), x.c[1].as_ptr(), x.c[2].as_ptr());
     let block = |b: &Block| -> ([f32; 9], [f32; 9]) {
         let j = p as isize + b.off as isize;
@@ -960,7 +962,6 @@ unsafe fn apply_cell(
 
 /// `out = A x`, zero at fixed components; optionally `sum x . out`.
 struct ApplyEpi<'a, 'b> {
-    op: &'a Operator<'a, f32>,
     fixed: &'a [Mask],
     x: &'a Field3<f32>,
     out: FieldSliceMut<'b, f32>,
@@ -984,10 +985,7 @@ impl Epi for ApplyEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize, blocks: &[Block]) {
-        // SAFETY: run_chunk checked the field against the plan; the blocks
-        // are the cell's template's.
-        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
+    fn cell(&mut self, p: usize, _t: usize, v: [f32; 3]) {
         let m = self.fixed[p];
         let q = p - self.out.base;
         for a in 0..3 {
@@ -1001,12 +999,10 @@ impl Epi for ApplyEpi<'_, '_> {
 /// `r = b - A x`, `z = D^-1 r`, `p = z`, zero at fixed components;
 /// `(||r||^2, r . z)`: the start of a conjugate-gradient solve in one pass.
 struct ResidualPrecEpi<'a, 'b> {
-    op: &'a Operator<'a, f32>,
     fixed: &'a [Mask],
     block_inv: &'a [[f32; 9]],
     diag_inv: &'a [[f32; 3]],
     b: &'a Field3<f32>,
-    x: &'a Field3<f32>,
     r: FieldSliceMut<'b, f32>,
     z: FieldSliceMut<'b, f32>,
     p: FieldSliceMut<'b, f32>,
@@ -1043,11 +1039,8 @@ impl Epi for ResidualPrecEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize, blocks: &[Block]) {
-        // SAFETY: as in ApplyEpi::scalar.
-        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
+    fn cell(&mut self, p: usize, t: usize, v: [f32; 3]) {
         let m = self.fixed[p];
-        let t = self.op.tpl[p] as usize;
         let q = p - self.r.base;
         let rv: [f32; 3] = std::array::from_fn(|a| {
             if m & (1 << a) != 0 {
@@ -1069,10 +1062,8 @@ impl Epi for ResidualPrecEpi<'_, '_> {
 
 /// `r = b - A x`, zero at fixed components; `||r||^2`.
 struct ResidualEpi<'a, 'b> {
-    op: &'a Operator<'a, f32>,
     fixed: &'a [Mask],
     b: &'a Field3<f32>,
-    x: &'a Field3<f32>,
     r: FieldSliceMut<'b, f32>,
     rr: Acc,
 }
@@ -1094,10 +1085,7 @@ impl Epi for ResidualEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize, blocks: &[Block]) {
-        // SAFETY: run_chunk checked the field against the plan; the blocks
-        // are the cell's template's.
-        let v = unsafe { apply_cell(self.op, blocks, self.x, p) };
+    fn cell(&mut self, p: usize, _t: usize, v: [f32; 3]) {
         let m = self.fixed[p];
         let q = p - self.r.base;
         for a in 0..3 {
@@ -1154,13 +1142,10 @@ impl Epi for SweepEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize, blocks: &[Block]) {
+    fn cell(&mut self, p: usize, t: usize, v: [f32; 3]) {
         // The reference code of `sweep_range` at one cell.
         let s = self.s;
-        // SAFETY: as in ApplyEpi::scalar.
-        let v = unsafe { apply_cell(&s.op, blocks, self.u, p) };
         let m = s.fixed[p];
-        let t = s.op.tpl[p] as usize;
         let mut r = [0.0f32; 3];
         for a in 0..3 {
             if m & (1 << a) == 0 {
@@ -1186,7 +1171,6 @@ impl Epi for SweepEpi<'_, '_> {
 /// The right-hand side of a dynamic step:
 /// `bias = f + cv C ubar + m (cm ubar + cv vbar)`.
 struct StepBiasEpi<'a, 'b> {
-    op: &'a Operator<'a, f32>,
     mass: &'a [f32],
     force: &'a Field3<f32>,
     ubar: &'a Field3<f32>,
@@ -1214,10 +1198,8 @@ impl Epi for StepBiasEpi<'_, '_> {
     }
 
     #[inline(always)]
-    fn scalar(&mut self, p: usize, blocks: &[Block]) {
-        // SAFETY: as in ApplyEpi::scalar.
-        let cu = unsafe { apply_cell(self.op, blocks, self.ubar, p) };
-        let m = self.mass[self.op.tpl[p] as usize];
+    fn cell(&mut self, p: usize, t: usize, cu: [f32; 3]) {
+        let m = self.mass[t];
         let q = p - self.out.base;
         for a in 0..3 {
             self.out.c[a][q] = self.force.c[a][p]
@@ -1329,7 +1311,6 @@ impl Plan {
             // SAFETY: chunks cover disjoint node ranges, one task each.
             let o = unsafe { share.range(r.start, r.end) };
             let mut e = ApplyEpi {
-                op,
                 fixed,
                 x,
                 out: o,
@@ -1357,10 +1338,8 @@ impl Plan {
             // SAFETY: chunks cover disjoint node ranges, one task each.
             let o = unsafe { share.range(nr.start, nr.end) };
             let mut e = ResidualEpi {
-                op,
                 fixed,
                 b,
-                x,
                 r: o,
                 rr: Acc::ZERO,
             };
@@ -1400,12 +1379,10 @@ impl Plan {
                 )
             };
             let mut e = ResidualPrecEpi {
-                op,
                 fixed,
                 block_inv,
                 diag_inv,
                 b,
-                x,
                 r: ro,
                 z: zo,
                 p: po,
@@ -1439,7 +1416,6 @@ impl Plan {
             // SAFETY: chunks cover disjoint node ranges, one task each.
             let o = unsafe { share.range(nr.start, nr.end) };
             let mut e = StepBiasEpi {
-                op,
                 mass,
                 force,
                 ubar,
