@@ -712,24 +712,29 @@ impl<T: Real> Cnn<T> {
     /// how many were clamped.
     pub(crate) fn saturate(&mut self) -> usize {
         let s = self.scale;
-        let mut n = 0;
-        // Over the plan's spans: contiguous slices of exactly the cells.
-        for r in self.plan.node_spans() {
-            for a in 0..3 {
-                // Branch-free (a clamp and a count), so it vectorises.
-                for x in &mut self.state.u.c[a][r.clone()] {
-                    n += (*x > s) as usize + (*x < -s) as usize;
-                    *x = if *x > s {
-                        s
-                    } else if *x < -s {
-                        -s
-                    } else {
-                        *x
-                    };
+        let plan = &self.plan;
+        // Over each chunk's spans (contiguous slices of exactly the cells),
+        // the chunks shared by the executor's workers.
+        let n = plan.for_each_chunk([&mut self.state.u], self.exec.get(), &|i, [u]| {
+            let mut n = 0usize;
+            for r in plan.chunk_spans(i) {
+                for a in 0..3 {
+                    // Branch-free (a clamp and a count), so it vectorises.
+                    for x in &mut u.c[a][r.start - u.base..r.end - u.base] {
+                        n += (*x > s) as usize + (*x < -s) as usize;
+                        *x = if *x > s {
+                            s
+                        } else if *x < -s {
+                            -s
+                        } else {
+                            *x
+                        };
+                    }
                 }
             }
-        }
-        n
+            n as f64
+        });
+        n as usize
     }
 }
 

@@ -155,9 +155,6 @@ impl<T: Real> Cnn<T> {
         //   a restart), then the prescribed values at fixed components.
         // Then B * inputs + F into bias (needs ubar at the neighbours).
         {
-            let st = &mut self.state;
-            let vbar = &mut self.work.p;
-            let (fixed, target) = (&self.fixed, &self.target);
             let coef = BdfCoef {
                 dt: tdt,
                 third,
@@ -165,22 +162,43 @@ impl<T: Real> Cnn<T> {
                 half,
                 three,
             };
-            for a in 0..3 {
-                bdf_prepass(
-                    &self.plan,
-                    bdf1,
-                    coef,
-                    1u8 << a,
-                    (fixed, &target.c[a], &st.v.c[a]),
-                    (
-                        &mut st.ubar.c[a],
-                        &mut vbar.c[a],
-                        &mut st.u.c[a],
-                        &mut st.u_prev.c[a],
-                        &mut st.v_prev.c[a],
-                    ),
-                );
-            }
+            let plan = &self.plan;
+            let (fixed, target) = (&self.fixed, &self.target);
+            let crate::cnn::State {
+                u,
+                u_prev,
+                v,
+                v_prev,
+                ubar,
+                ..
+            } = &mut self.state;
+            let v = &*v;
+            // The chunks' node ranges are disjoint: the workers share it.
+            plan.for_each_chunk(
+                [ubar, &mut self.work.p, u, u_prev, v_prev],
+                self.exec.get(),
+                &|i, [ub, vb, u, up, vp]| {
+                    let base = ub.base;
+                    for a in 0..3 {
+                        bdf_prepass(
+                            plan.chunk_spans(i),
+                            base,
+                            bdf1,
+                            coef,
+                            1u8 << a,
+                            (fixed, &target.c[a], &v.c[a]),
+                            (
+                                &mut *ub.c[a],
+                                &mut *vb.c[a],
+                                &mut *u.c[a],
+                                &mut *up.c[a],
+                                &mut *vp.c[a],
+                            ),
+                        );
+                    }
+                    0.0
+                },
+            );
         }
         let vop = Operator {
             table: &self.viscous,
@@ -215,10 +233,16 @@ impl<T: Real> Cnn<T> {
             }
         }
         let report = self.relax(opts);
-        let st = &mut self.state;
-        for a in 0..3 {
-            bdf_velocity(&self.plan, tcv, &mut st.v.c[a], &st.u.c[a], &st.ubar.c[a]);
-        }
+        let plan = &self.plan;
+        let crate::cnn::State { v, u, ubar, .. } = &mut self.state;
+        let (u, ubar) = (&*u, &*ubar);
+        plan.for_each_chunk([v], self.exec.get(), &|i, [v]| {
+            let base = v.base;
+            for a in 0..3 {
+                bdf_velocity(plan.chunk_spans(i), base, tcv, v.c[a], &u.c[a], &ubar.c[a]);
+            }
+            0.0
+        });
         self.time_s += dt;
         self.steps += 1;
         report
@@ -670,33 +694,36 @@ struct BdfCoef<T> {
     three: T,
 }
 
-/// The element-wise start of a dynamic step on the plan's cells, one
-/// component (see [`Cnn::step`]): `ubar`, `vbar`, the history shift, the
-/// warm start, the prescribed values where `fixed & bit`. A function of
-/// its own so that the whole-field slices are known not to alias (the
-/// loops over each span of consecutive cells vectorise).
+/// The element-wise start of a dynamic step on the cells of `spans` (of
+/// one chunk), one component (see [`Cnn::step`]): `ubar`, `vbar`, the
+/// history shift, the warm start, the prescribed values where
+/// `fixed & bit`. `fixed`, `target` and `v` are whole fields; the five
+/// outputs are the chunk's views, node `p` at `p - base`. A function of its
+/// own so that the slices are known not to alias (the loop over each span
+/// of consecutive cells vectorises).
 #[inline(never)]
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn bdf_prepass<T: Real>(
-    plan: &Plan,
+    spans: impl Iterator<Item = std::ops::Range<usize>>,
+    base: usize,
     bdf1: bool,
     c: BdfCoef<T>,
     bit: u8,
     (fixed, target, v): (&[u8], &[T], &[T]),
     (ubar, vbar, u, u_prev, v_prev): (&mut [T], &mut [T], &mut [T], &mut [T], &mut [T]),
 ) {
-    for r in plan.node_spans() {
-        let ub = &mut ubar[r.clone()];
-        let n = ub.len();
-        let (vb, u, up, v, vp, fx, tg) = (
-            &mut vbar[r.start..r.start + n],
-            &mut u[r.start..r.start + n],
-            &mut u_prev[r.start..r.start + n],
-            &v[r.start..r.start + n],
-            &mut v_prev[r.start..r.start + n],
-            &fixed[r.start..r.start + n],
-            &target[r.start..r.start + n],
+    for r in spans {
+        let (lo, hi) = (r.start - base, r.end - base);
+        let n = hi - lo;
+        let (ub, vb, u, up, vp) = (
+            &mut ubar[lo..hi],
+            &mut vbar[lo..lo + n],
+            &mut u[lo..lo + n],
+            &mut u_prev[lo..lo + n],
+            &mut v_prev[lo..lo + n],
         );
+        let (v, fx, tg) = (&v[r.clone()], &fixed[r.clone()], &target[r]);
+        let (v, fx, tg) = (&v[..n], &fx[..n], &tg[..n]);
         // (Two loops, so that neither has a branch on bdf1.)
         if bdf1 {
             for k in 0..n {
@@ -722,15 +749,21 @@ fn bdf_prepass<T: Real>(
     }
 }
 
-/// `v = cv (u - ubar)` on the plan's cells, one component (its own
-/// function, as [`bdf_prepass`]).
+/// `v = cv (u - ubar)` on the cells of `spans` (of one chunk), one
+/// component: `v` is the chunk's view (node `p` at `p - base`), `u` and
+/// `ubar` whole fields (its own function, as [`bdf_prepass`]).
 #[inline(never)]
-fn bdf_velocity<T: Real>(plan: &Plan, cv: T, v: &mut [T], u: &[T], ubar: &[T]) {
-    for r in plan.node_spans() {
-        for (v, (u, ub)) in v[r.clone()]
-            .iter_mut()
-            .zip(u[r.clone()].iter().zip(&ubar[r]))
-        {
+fn bdf_velocity<T: Real>(
+    spans: impl Iterator<Item = std::ops::Range<usize>>,
+    base: usize,
+    cv: T,
+    v: &mut [T],
+    u: &[T],
+    ubar: &[T],
+) {
+    for r in spans {
+        let v = &mut v[r.start - base..r.end - base];
+        for (v, (u, ub)) in v.iter_mut().zip(u[r.clone()].iter().zip(&ubar[r])) {
             *v = cv * (*u - *ub);
         }
     }
@@ -938,42 +971,54 @@ impl Cnn<f32> {
         }
         let table = &self.effective;
         let tpl = &self.tpl;
-        let mut sum = 0.0f64;
-        for &p in cells {
-            let pu = p as usize;
-            let m = fixed[pu];
-            if near_mark[pu] {
-                // (K u_D)_p as `reference::apply_at` with u_D masked in.
-                let t = &table[tpl[pu] as usize];
-                let mut acc = [0.0f32; 3];
-                for (o, &off) in offsets.iter().enumerate() {
-                    let j = (pu as isize + off) as usize;
-                    let mj = fixed[j];
-                    if mj == 0 {
-                        continue;
-                    }
-                    let x: [f32; 3] =
-                        std::array::from_fn(|a| if mj & (1 << a) != 0 { u.c[a][j] } else { 0.0 });
-                    let blk = &t[9 * o..9 * o + 9];
-                    for (a, acc) in acc.iter_mut().enumerate() {
-                        *acc += blk[3 * a] * x[0] + blk[3 * a + 1] * x[1] + blk[3 * a + 2] * x[2];
-                    }
-                }
-                for a in 0..3 {
-                    if m & (1 << a) == 0 {
-                        let r = b.c[a][pu] - acc[a];
-                        sum += r as f64 * r as f64;
-                    }
-                }
-            } else {
-                for a in 0..3 {
-                    if m & (1 << a) == 0 {
-                        let r = b.c[a][pu];
-                        sum += r as f64 * r as f64;
+        let near_mark = &*near_mark;
+        let plan = &self.plan;
+        // The sum over the cells, chunk by chunk (the executor's workers
+        // share them; the chunk sums are added in chunk order).
+        let sum = plan.for_each_chunk::<f32, 0>([], self.exec.get(), &|i, []| {
+            let mut sum = 0.0f64;
+            for r in plan.chunk_spans(i) {
+                for pu in r {
+                    let m = fixed[pu];
+                    if near_mark[pu] {
+                        // (K u_D)_p as `reference::apply_at` with u_D masked in.
+                        let t = &table[tpl[pu] as usize];
+                        let mut acc = [0.0f32; 3];
+                        for (o, &off) in offsets.iter().enumerate() {
+                            let j = (pu as isize + off) as usize;
+                            let mj = fixed[j];
+                            if mj == 0 {
+                                continue;
+                            }
+                            let x: [f32; 3] = std::array::from_fn(|a| {
+                                if mj & (1 << a) != 0 { u.c[a][j] } else { 0.0 }
+                            });
+                            let blk = &t[9 * o..9 * o + 9];
+                            for (a, acc) in acc.iter_mut().enumerate() {
+                                *acc += blk[3 * a] * x[0]
+                                    + blk[3 * a + 1] * x[1]
+                                    + blk[3 * a + 2] * x[2];
+                            }
+                        }
+                        for a in 0..3 {
+                            if m & (1 << a) == 0 {
+                                let r = b.c[a][pu] - acc[a];
+                                sum += r as f64 * r as f64;
+                            }
+                        }
+                    } else {
+                        for a in 0..3 {
+                            if m & (1 << a) == 0 {
+                                let r = b.c[a][pu];
+                                sum += r as f64 * r as f64;
+                            }
+                        }
                     }
                 }
             }
-        }
+            sum
+        });
+        let Work { near_mark, .. } = &mut self.work;
         if any_hot {
             for &p in cells {
                 let pu = p as usize;

@@ -468,6 +468,49 @@ impl Plan {
         self.spans.iter().map(|s| s[0] as usize..s[1] as usize)
     }
 
+    /// The maximal ranges of consecutive cells of chunk `i` (its runs,
+    /// merged where they touch), in order.
+    pub fn chunk_spans(&self, i: usize) -> impl Iterator<Item = Range<usize>> + '_ {
+        let mut runs = self.chunk_runs(i).iter().peekable();
+        std::iter::from_fn(move || {
+            let r = runs.next()?;
+            let (lo, mut hi) = (r.start as usize, (r.start + r.len) as usize);
+            while let Some(n) = runs.next_if(|n| n.start as usize == hi) {
+                hi += n.len as usize;
+            }
+            Some(lo..hi)
+        })
+    }
+
+    /// Element-wise work on every chunk through `exec`: `f(i, views)` gets
+    /// chunk `i` and the chunk's node range ([`Plan::chunk_nodes`]) of each
+    /// of the `outs` fields (disjoint between chunks, so the tasks may run
+    /// on any workers); the values `f` returns are summed in chunk order
+    /// (deterministic whatever the executor). Loops inside `f` should run
+    /// over [`Plan::chunk_spans`].
+    ///
+    /// # Panics
+    /// If a field is shorter than the plan's cells, or the executor runs a
+    /// task twice.
+    pub fn for_each_chunk<T: Send, const N: usize>(
+        &self,
+        outs: [&mut Field3<T>; N],
+        exec: &dyn Executor,
+        f: &(dyn Fn(usize, [FieldSliceMut<'_, T>; N]) -> f64 + Sync),
+    ) -> f64 {
+        for o in &outs {
+            assert!(o.c[0].len() >= self.node_hi, "field shorter than the plan");
+        }
+        let shares = outs.map(FieldShare::new);
+        reduce(self, exec, &|i| {
+            let nr = self.chunk_nodes(i);
+            // SAFETY: chunks cover disjoint node ranges, and `reduce` runs
+            // each chunk's task once.
+            let views = std::array::from_fn(|k| unsafe { shares[k].range(nr.start, nr.end) });
+            f(i, views)
+        })
+    }
+
     /// The nonzero neighbour blocks of template `t`.
     fn blocks_of(&self, t: usize) -> &[Block] {
         &self.blocks[self.block_starts[t] as usize..self.block_starts[t + 1] as usize]
