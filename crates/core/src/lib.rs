@@ -7,7 +7,9 @@
 //! (elastic) and Kelvin-Voigt (viscous) equations; relaxing the network
 //! solves them.
 //!
-//! Pure computation: no files, no threads, no clocks.
+//! Pure computation: no files and no threads of its own (parallel work goes
+//! through an [`exec::Executor`] the caller supplies); the only clock read is
+//! the haptic tick's stage timer ([`haptics::timing`], switchable off).
 //!
 //! ```
 //! use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region, SolveOptions};
