@@ -35,8 +35,9 @@ use crate::lattice::Lattice;
 use crate::real::Real;
 
 use super::MgError;
+use super::elementwise::{self, Layout};
 use super::hierarchy::{Level, MAX_DENSE_UNKNOWNS};
-use super::transfer::{prolong_add, restrict};
+use super::transfer::{prolong_add_rows, restrict_rows};
 
 /// The smoother of the multigrid levels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -217,9 +218,13 @@ pub(crate) struct WorkCount {
 
 /// `steps` smoothing steps on `A x = b` starting from `x` (or from zero if
 /// `from_zero`, which saves the first residual). `t`, `d` are scratch.
+/// The element-wise work runs over the spans and runs of `lay` (the
+/// level's cells): each step is one residual (the fast kernels where the
+/// view has a plan) and one fused pass `d = c1 d + c2 D^-1 r; x += d`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn smooth<T: Real>(
     v: &View<'_, T>,
+    lay: &Layout,
     smoother: Smoother,
     lambda_max: f64,
     steps: usize,
@@ -233,25 +238,40 @@ pub(crate) fn smooth<T: Real>(
     if steps == 0 {
         return;
     }
-    let cells = v.op.cells;
+    // Step `s` of `steps`: the last one leaves no direction for a next.
+    let update = |s: usize,
+                  c1: f64,
+                  c2: f64,
+                  t: &Field3<T>,
+                  d: &mut Field3<T>,
+                  x: &mut Field3<T>,
+                  assign| {
+        elementwise::smooth_update(
+            lay,
+            v.block_inv,
+            v.diag_inv,
+            v.fixed,
+            T::of(c1),
+            T::of(c2),
+            t,
+            d,
+            x,
+            assign,
+            s + 1 < steps,
+        );
+    };
     match smoother {
         Smoother::Jacobi { omega_factor } => {
-            let omega = T::of(omega_factor / lambda_max);
+            let omega = omega_factor / lambda_max;
             for s in 0..steps {
                 if s == 0 && from_zero {
-                    v.precondition(b, t);
-                    for &p in cells {
-                        let p = p as usize;
-                        for a in 0..3 {
-                            x.c[a][p] = omega * t.c[a][p];
-                        }
-                    }
+                    // x = omega D^-1 b
+                    update(s, 0.0, omega, b, d, x, true);
                     continue;
                 }
                 v.residual(b, x, t);
                 count.cell_applies += v.cells() as f64;
-                v.precondition(t, d);
-                kernel::axpy(cells, omega, d, x);
+                update(s, 0.0, omega, t, d, x, false);
             }
         }
         Smoother::Chebyshev { lower, upper } => {
@@ -262,47 +282,20 @@ pub(crate) fn smooth<T: Real>(
             let delta = 0.5 * (lmax - lmin);
             let sigma = theta / delta;
             let mut rho = 1.0 / sigma;
-            // d0 = D^-1 r0 / theta
+            // d0 = D^-1 r0 / theta, x += d0
             if from_zero {
-                v.precondition(b, t);
+                update(0, 0.0, 1.0 / theta, b, d, x, true);
             } else {
-                v.residual(b, x, d);
-                count.cell_applies += v.cells() as f64;
-                v.precondition(d, t);
-            }
-            let inv_theta = T::of(1.0 / theta);
-            for &p in cells {
-                let p = p as usize;
-                for a in 0..3 {
-                    d.c[a][p] = inv_theta * t.c[a][p];
-                }
-            }
-            for s in 0..steps {
-                if s == 0 && from_zero {
-                    for &p in cells {
-                        let p = p as usize;
-                        for a in 0..3 {
-                            x.c[a][p] = d.c[a][p];
-                        }
-                    }
-                } else {
-                    kernel::axpy(cells, T::one(), d, x);
-                }
-                if s + 1 == steps {
-                    break;
-                }
                 v.residual(b, x, t);
                 count.cell_applies += v.cells() as f64;
-                v.precondition_in_place(t);
+                update(0, 0.0, 1.0 / theta, t, d, x, false);
+            }
+            for s in 1..steps {
+                v.residual(b, x, t);
+                count.cell_applies += v.cells() as f64;
                 let rho_new = 1.0 / (2.0 * sigma - rho);
-                let c1 = T::of(rho_new * rho);
-                let c2 = T::of(2.0 * rho_new / delta);
-                for &p in cells {
-                    let p = p as usize;
-                    for a in 0..3 {
-                        d.c[a][p] = c1 * d.c[a][p] + c2 * t.c[a][p];
-                    }
-                }
+                // d = rho_new rho d + 2 rho_new / delta D^-1 r, x += d
+                update(s, rho_new * rho, 2.0 * rho_new / delta, t, d, x, false);
                 rho = rho_new;
             }
         }
@@ -316,7 +309,7 @@ pub(crate) fn smooth<T: Real>(
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn vcycle_coarse<T: Real>(
     levels: &mut [Level<T>],
-    coarse: &DenseCholesky,
+    coarse: &mut DenseCholesky,
     smoother: Smoother,
     pre: usize,
     post: usize,
@@ -327,13 +320,15 @@ pub(crate) fn vcycle_coarse<T: Real>(
     let (first, rest) = levels.split_first_mut().expect("a level");
     let Level { ops, work } = first;
     if rest.is_empty() {
-        coarse.solve(&ops.lattice, &work.b, &mut work.x);
+        coarse.solve(&work.b, &mut work.x);
         count.dense_solves += 1;
         return;
     }
     let v = ops.view(fast, exec);
+    let lay = &ops.layout;
     smooth(
         &v,
+        lay,
         smoother,
         ops.lambda_max,
         pre,
@@ -345,36 +340,27 @@ pub(crate) fn vcycle_coarse<T: Real>(
         count,
     );
     if pre == 0 {
-        for &p in v.op.cells {
-            let p = p as usize;
-            for a in 0..3 {
-                work.x.c[a][p] = T::zero();
-            }
-        }
+        elementwise::zero(lay, &mut work.x);
         // r = b
-        for &p in v.op.cells {
-            let p = p as usize;
-            for a in 0..3 {
-                work.t.c[a][p] = work.b.c[a][p];
-            }
-        }
+        elementwise::copy(lay, &work.b, &mut work.t);
     } else {
         v.residual(&work.b, &work.x, &mut work.t);
         count.cell_applies += v.cells() as f64;
     }
     let next = &mut rest[0];
-    restrict(
+    restrict_rows(
         &ops.lattice,
         &next.ops.lattice,
+        &next.ops.layout,
         &next.ops.fixed,
         &work.t,
         &mut next.work.b,
     );
     vcycle_coarse(rest, coarse, smoother, pre, post, fast, exec, count);
     let next = &rest[0];
-    prolong_add(
+    prolong_add_rows(
         &ops.lattice,
-        &ops.tpl,
+        lay,
         &ops.fixed,
         &next.ops.lattice,
         &next.work.x,
@@ -382,6 +368,7 @@ pub(crate) fn vcycle_coarse<T: Real>(
     );
     smooth(
         &v,
+        lay,
         smoother,
         ops.lambda_max,
         post,
@@ -409,6 +396,8 @@ pub(crate) struct DenseCholesky {
     l: Vec<f64>,
     /// Whether the pivot of an unknown was skipped.
     null: Vec<bool>,
+    /// Scratch of the solve (`n`), so that a solve does not allocate.
+    y: Vec<f64>,
 }
 
 impl DenseCholesky {
@@ -484,13 +473,14 @@ impl DenseCholesky {
             dofs,
             l: m,
             null,
+            y: vec![0.0; n],
         })
     }
 
     /// `x = A^-1 b` on the coarsest level.
-    pub(crate) fn solve<T: Real>(&self, _lat: &Lattice, b: &Field3<T>, x: &mut Field3<T>) {
+    pub(crate) fn solve<T: Real>(&mut self, b: &Field3<T>, x: &mut Field3<T>) {
         let n = self.n;
-        let mut y = vec![0.0f64; n];
+        let y = &mut self.y;
         for i in 0..n {
             if self.null[i] {
                 continue;
@@ -536,18 +526,21 @@ pub(crate) fn vcycle_fine<T: Real>(
     let super::Hierarchy {
         levels,
         fine_lambda_max,
+        fine_layout,
         coarse,
         opts,
         ..
     } = h;
     if levels.is_empty() {
-        coarse.solve(fine.lattice, b, x);
+        coarse.solve(b, x);
         count.dense_solves += 1;
         return;
     }
+    let lay = &*fine_layout;
     let (pre, post, smoother) = (opts.pre_smooth, opts.post_smooth, opts.smoother);
     smooth(
         fine,
+        lay,
         smoother,
         *fine_lambda_max,
         pre,
@@ -559,21 +552,17 @@ pub(crate) fn vcycle_fine<T: Real>(
         count,
     );
     if pre == 0 {
-        for &p in fine.op.cells {
-            let p = p as usize;
-            for a in 0..3 {
-                x.c[a][p] = T::zero();
-                t.c[a][p] = b.c[a][p];
-            }
-        }
+        elementwise::zero(lay, x);
+        elementwise::copy(lay, b, t);
     } else {
         fine.residual(b, x, t);
         count.cell_applies += fine.cells() as f64;
     }
     let next = &mut levels[0];
-    restrict(
+    restrict_rows(
         fine.lattice,
         &next.ops.lattice,
+        &next.ops.layout,
         &next.ops.fixed,
         t,
         &mut next.work.b,
@@ -588,9 +577,9 @@ pub(crate) fn vcycle_fine<T: Real>(
         fine.exec,
         count,
     );
-    prolong_add(
+    prolong_add_rows(
         fine.lattice,
-        fine.op.tpl,
+        lay,
         fine.fixed,
         &levels[0].ops.lattice,
         &levels[0].work.x,
@@ -598,6 +587,7 @@ pub(crate) fn vcycle_fine<T: Real>(
     );
     smooth(
         fine,
+        lay,
         smoother,
         *fine_lambda_max,
         post,

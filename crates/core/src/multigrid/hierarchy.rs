@@ -54,6 +54,7 @@ use crate::template::{CENTER, NEIGHBOURS, index_offset, offset_index};
 
 use super::MgError;
 use super::cycle::{DenseCholesky, Smoother, View};
+use super::elementwise::Layout;
 use super::transfer::{coarse_count, weight_1d};
 
 /// How to build a [`Hierarchy`].
@@ -97,6 +98,8 @@ pub(crate) struct LevelOps<T> {
     pub lambda_max: f64,
     /// The fast kernels' plan of this level (used for f32).
     pub plan: Plan,
+    /// Spans and runs of the level's cells, for the element-wise loops.
+    pub layout: Layout,
 }
 
 impl<T: Real> LevelOps<T> {
@@ -162,6 +165,8 @@ pub(crate) struct Level<T> {
 pub struct Hierarchy<T: Real> {
     pub(crate) levels: Vec<Level<T>>,
     pub(crate) fine_lambda_max: f64,
+    /// Spans and runs of the fine level's cells.
+    pub(crate) fine_layout: Layout,
     pub(crate) coarse: DenseCholesky,
     pub(crate) opts: HierarchyOptions,
     pub(crate) fine_cells: usize,
@@ -251,6 +256,7 @@ impl<T: Real> Hierarchy<T> {
         let mut h = Self {
             levels,
             fine_lambda_max: 1.0,
+            fine_layout: Layout::new(&cnn.lattice, &cnn.tpl),
             coarse,
             opts: *opts,
             fine_cells,
@@ -375,6 +381,7 @@ fn to_ops<T: Real>(
         fixed: fixed.to_vec(),
         lambda_max: 1.0,
         plan,
+        layout: Layout::new(lat, tpl),
     }
 }
 

@@ -41,9 +41,13 @@
 
 pub mod chebyshev;
 pub mod cycle;
+pub(crate) mod elementwise;
 pub mod hierarchy;
 pub mod tick;
 pub mod transfer;
+
+#[cfg(test)]
+mod tests;
 
 use thiserror::Error;
 

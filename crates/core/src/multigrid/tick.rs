@@ -35,6 +35,7 @@ use crate::template::TemplateKind;
 
 use super::chebyshev::{ChebyshevState, lanczos_bounds};
 use super::cycle::{WorkCount, vcycle_fine};
+use super::elementwise::{self, Layout};
 use super::{Hierarchy, HierarchyOptions, MgError, fine_parts, fine_view};
 
 /// The relaxation a [`TickSolver`] runs.
@@ -148,6 +149,8 @@ pub struct TickSolver<T: Real> {
     /// `z_old . r_old` of the last CG step; `None` starts a new direction.
     rz_old: Option<f64>,
     fine_cells: usize,
+    /// Spans and runs of the network's cells, for the element-wise loops.
+    layout: Layout,
 }
 
 impl<T: Real> TickSolver<T> {
@@ -183,6 +186,7 @@ impl<T: Real> TickSolver<T> {
             r_old: z(),
             rz_old: None,
             fine_cells: cnn.cell_count(),
+            layout: Layout::new(&cnn.lattice, &cnn.tpl),
         };
         match opts.method {
             TickMethod::Jacobi | TickMethod::Chebyshev => {
@@ -300,11 +304,12 @@ impl<T: Real> TickSolver<T> {
                         &mut self.d,
                         &mut count,
                     );
-                    kernel::axpy(cells, T::one(), &self.x, u);
+                    elementwise::axpy(&self.layout, T::one(), &self.x, u);
                 }
             }
             TickMethod::MgCg => {
                 let h = self.hierarchy.as_mut().expect("built in new");
+                let lay = &self.layout;
                 if self.opts.recompute_residual || self.rz_old.is_none() {
                     let rr = v.residual(f, u, &mut self.r);
                     count.cell_applies += fine_cells;
@@ -323,44 +328,33 @@ impl<T: Real> TickSolver<T> {
                         &mut count,
                     );
                     let z = &self.x;
-                    let rz = v.dot(&self.r, z);
+                    let (rz, zr_old) = elementwise::dot2(lay, z, &self.r, &self.r_old);
                     let beta = match self.rz_old {
-                        Some(old) if old > 0.0 => {
-                            let zr_old = v.dot(z, &self.r_old);
-                            ((rz - zr_old) / old).max(0.0)
-                        }
+                        Some(old) if old > 0.0 => ((rz - zr_old) / old).max(0.0),
                         _ => 0.0,
                     };
-                    // p = z + beta p, masked to the current free components.
-                    let tb = T::of(beta);
-                    for &pi in cells {
-                        let pi = pi as usize;
-                        let m = v.fixed[pi];
-                        for a in 0..3 {
-                            self.p.c[a][pi] = if m & (1 << a) != 0 {
-                                T::zero()
-                            } else {
-                                z.c[a][pi] + tb * self.p.c[a][pi]
-                            };
-                        }
-                    }
+                    // p = z + beta p, masked to the current free components,
+                    // and r . p.
+                    let rp = elementwise::xpby_masked_dot(
+                        lay,
+                        v.fixed,
+                        z,
+                        T::of(beta),
+                        &mut self.p,
+                        &self.r,
+                    );
                     let pq = v.apply_dot(&self.p, &mut self.q);
                     count.cell_applies += fine_cells;
-                    let rp = v.dot(&self.r, &self.p);
                     if !(pq > 0.0 && pq.is_finite() && rp.is_finite()) {
                         // Converged to round-off, or broke down: start afresh.
                         self.rz_old = None;
                         break;
                     }
                     let alpha = rp / pq;
-                    kernel::axpy(cells, T::of(alpha), &self.p, u);
-                    for &pi in cells {
-                        let pi = pi as usize;
-                        for a in 0..3 {
-                            self.r_old.c[a][pi] = self.r.c[a][pi];
-                        }
-                    }
-                    kernel::axpy(cells, T::of(-alpha), &self.q, &mut self.r);
+                    elementwise::axpy(lay, T::of(alpha), &self.p, u);
+                    // r_old = r, r = r_old - alpha q
+                    std::mem::swap(&mut self.r, &mut self.r_old);
+                    elementwise::waxpy(lay, T::of(-alpha), &self.q, &self.r_old, &mut self.r);
                     self.rz_old = Some(rz);
                 }
             }
