@@ -1171,18 +1171,11 @@ impl Cnn<f32> {
         let cells = &lattice.cells;
         let u = &mut state.u;
         // r = b - K u, z = D^-1 r, p = z and r . z in one pass.
-        let (rr, mut rz) = plan.residual_precondition(
-            &op,
-            fixed,
-            block_inv,
-            diag_inv,
-            bias,
-            u,
-            &mut work.r,
-            &mut work.z,
-            &mut work.p,
-            exec,
-        );
+        let start = |u: &Field3<f32>, work: &mut Work<f32>| {
+            let Work { r, z, p, .. } = work;
+            plan.residual_precondition(&op, fixed, block_inv, diag_inv, bias, u, r, z, p, exec)
+        };
+        let (rr, mut rz) = start(u, work);
         if reference <= flush_floor::<f32>() || !reference.is_finite() {
             for &p in cells {
                 let p = p as usize;
@@ -1243,18 +1236,7 @@ impl Cnn<f32> {
             }
             // Converged by the recurrence, or broke down: the true
             // residual confirms (and restarts from it, with z and p).
-            let (rr, rz0) = plan.residual_precondition(
-                &op,
-                fixed,
-                block_inv,
-                diag_inv,
-                bias,
-                u,
-                &mut work.r,
-                &mut work.z,
-                &mut work.p,
-                exec,
-            );
+            let (rr, rz0) = start(u, work);
             rz = rz0;
             rel = rr.sqrt() / reference;
             if broke_down || !rel.is_finite() {
