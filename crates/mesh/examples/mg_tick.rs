@@ -10,8 +10,9 @@
 //! The model is the liver of `tests/common/liver_model.rs` (56,000 nodes
 //! asked, about 63,000 cells, bed fixed, -10 Pa on a top column). For each
 //! setting: ticks to 1e-3 from rest ([`residual_ticks`], at most 50), then
-//! `REPS` ticks (default 100) from rest timed one by one, and the p50 of
-//! those; the time to 1e-3 is ticks times p50. See `docs/solver.md`.
+//! `REPS` ticks (default 100) from rest timed one by one, each followed by
+//! one timed fast fine sweep, and the p50 of each; the time to 1e-3 is
+//! ticks times the tick's p50. See `docs/solver.md`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -81,6 +82,10 @@ fn main() {
         post_smooth: steps,
         ..HierarchyOptions::default()
     };
+    let interval = |steps: usize, lower: f64, upper: f64| HierarchyOptions {
+        smoother: Smoother::Chebyshev { lower, upper },
+        ..cheb(steps)
+    };
     let jacobi = HierarchyOptions {
         smoother: Smoother::Jacobi {
             omega_factor: 4.0 / 3.0,
@@ -115,6 +120,34 @@ fn main() {
             TickOptions::method(TickMethod::MgCg).with_steps(2),
         ),
         ("vcycle, cheb(1,1)", TickOptions::method(TickMethod::VCycle)),
+        (
+            "mgcg, cheb(1,1) on [0.2, 1.1]",
+            TickOptions {
+                hierarchy: interval(1, 0.2, 1.1),
+                ..TickOptions::method(TickMethod::MgCg)
+            },
+        ),
+        (
+            "mgcg, cheb(1,1) on [0.3, 1.2]",
+            TickOptions {
+                hierarchy: interval(1, 0.3, 1.2),
+                ..TickOptions::method(TickMethod::MgCg)
+            },
+        ),
+        (
+            "mgcg, cheb(2,2) on [0.05, 1.1]",
+            TickOptions {
+                hierarchy: interval(2, 0.05, 1.1),
+                ..TickOptions::method(TickMethod::MgCg)
+            },
+        ),
+        (
+            "mgcg, cheb(2,2) on [0.2, 1.1]",
+            TickOptions {
+                hierarchy: interval(2, 0.2, 1.1),
+                ..TickOptions::method(TickMethod::MgCg)
+            },
+        ),
         (
             "mgcg, cheb(1,0)",
             TickOptions {
@@ -152,32 +185,27 @@ fn main() {
             cnn.set_force(n, f);
         }
         let count = residual_ticks(&mut cnn, &mut s, 1e-3, 50);
-        // Time the ticks alone, from rest, one by one.
+        // Time the ticks alone, from rest, one by one, each followed by
+        // one fast fine sweep (same executor) as the unit, so that both see
+        // the same load on a shared machine.
         cnn.reset();
         s.restart();
-        let mut times = Vec::with_capacity(reps);
+        let len = cnn.lattice().len();
+        let (mut u, mut out) = (Field3::<f32>::zeros(len), Field3::<f32>::zeros(len));
+        let exec = cnn.executor().clone();
+        let exec: &dyn Executor = if threads >= 2 { &*exec.0 } else { &Serial };
+        let (mut tick_times, mut sweep_times) = (Vec::new(), Vec::new());
         for _ in 0..reps {
             let t = Instant::now();
             s.tick(&mut cnn);
-            times.push(t.elapsed().as_secs_f64() * 1e6);
-        }
-        let tick_us = median(times);
-        // The fast fine sweep (same executor), as the unit.
-        let sweep_us = {
-            let len = cnn.lattice().len();
-            let (mut u, mut out) = (Field3::<f32>::zeros(len), Field3::<f32>::zeros(len));
-            let exec = cnn.executor().clone();
+            tick_times.push(t.elapsed().as_secs_f64() * 1e6);
             let fs = cnn.fast_sweep();
-            let exec: &dyn Executor = if threads >= 2 { &*exec.0 } else { &Serial };
-            let mut times = Vec::with_capacity(reps);
-            for _ in 0..reps {
-                let t = Instant::now();
-                fs.run(&u, &mut out, exec);
-                times.push(t.elapsed().as_secs_f64() * 1e6);
-                std::mem::swap(&mut u, &mut out);
-            }
-            median(times)
-        };
+            let t = Instant::now();
+            fs.run(&u, &mut out, exec);
+            sweep_times.push(t.elapsed().as_secs_f64() * 1e6);
+            std::mem::swap(&mut u, &mut out);
+        }
+        let (tick_us, sweep_us) = (median(tick_times), median(sweep_times));
         let ticks = count.ticks;
         if std::env::var_os("MG_HISTORY").is_some() {
             eprintln!(

@@ -83,23 +83,30 @@ pub(crate) fn axpy<T: Real>(lay: &Layout, alpha: T, x: &Field3<T>, y: &mut Field
     }
 }
 
-/// `w = y + alpha x` on the cells.
-pub(crate) fn waxpy<T: Real>(
+/// The conjugate-gradient update on the cells, in one pass:
+/// `u += alpha p` and `r = r_old - alpha q`.
+pub(crate) fn cg_update<T: Real>(
     lay: &Layout,
     alpha: T,
-    x: &Field3<T>,
-    y: &Field3<T>,
-    w: &mut Field3<T>,
+    p: &Field3<T>,
+    q: &Field3<T>,
+    u: &mut Field3<T>,
+    r_old: &Field3<T>,
+    r: &mut Field3<T>,
 ) {
-    for r in lay.spans() {
+    for s in lay.spans() {
         for a in 0..3 {
-            let ws = &mut w.c[a][r.clone()];
-            for ((wv, &yv), &xv) in ws
+            let us = &mut u.c[a][s.clone()];
+            for (uv, &pv) in us.iter_mut().zip(&p.c[a][s.clone()]) {
+                *uv += alpha * pv;
+            }
+            let rs = &mut r.c[a][s.clone()];
+            for ((rv, &ov), &qv) in rs
                 .iter_mut()
-                .zip(&y.c[a][r.clone()])
-                .zip(&x.c[a][r.clone()])
+                .zip(&r_old.c[a][s.clone()])
+                .zip(&q.c[a][s.clone()])
             {
-                *wv = yv + alpha * xv;
+                *rv = ov - alpha * qv;
             }
         }
     }

@@ -186,15 +186,19 @@ fn element_wise_loops_agree_with_the_reference_kernels() {
     let (rxy, rxz) = (kernel::dot(&cells, &x, &y), kernel::dot(&cells, &x, &z));
     assert!((xy - rxy).abs() <= 1e-12 * rxy.abs().max(1.0));
     assert!((xz - rxz).abs() <= 1e-12 * rxz.abs().max(1.0));
-    // axpy, waxpy, copy, zero
+    // axpy, the CG update, copy, zero
     let mut a = y.clone();
     kernel::axpy(&cells, 0.3, &x, &mut a);
     let mut b = y.clone();
     elementwise::axpy(&lay, 0.3, &x, &mut b);
     assert!(max_diff(&cells, &a, &b) <= 1e-15);
-    let mut c = Field3::zeros(lat.len());
-    elementwise::waxpy(&lay, 0.3, &x, &y, &mut c);
-    assert!(max_diff(&cells, &a, &c) <= 1e-15);
+    // u += alpha p, r = r_old - alpha q
+    let (mut u, mut r) = (y.clone(), Field3::zeros(lat.len()));
+    elementwise::cg_update(&lay, 0.3, &x, &z, &mut u, &y, &mut r);
+    assert!(max_diff(&cells, &a, &u) <= 1e-15);
+    let mut r_ref = y.clone();
+    kernel::axpy(&cells, -0.3, &z, &mut r_ref);
+    assert!(max_diff(&cells, &r, &r_ref) <= 1e-15);
     let mut e = Field3::zeros(lat.len());
     elementwise::copy(&lay, &x, &mut e);
     assert_eq!(e, x);
@@ -215,7 +219,7 @@ fn element_wise_loops_agree_with_the_reference_kernels() {
     assert!(max_diff(&cells, &p, &p_ref) <= 1e-15);
     let rp_ref = kernel::dot(&cells, &x, &p_ref);
     assert!((rp - rp_ref).abs() <= 1e-12 * rp_ref.abs().max(1.0));
-    assert!(fixed.iter().any(|&m| m == 1) && fixed.iter().any(|&m| m == 7));
+    assert!(fixed.contains(&1) && fixed.contains(&7));
     // The fused smoothing update against precondition + the formulas.
     let v = fine_view(&cnn);
     let mut s = Field3::zeros(lat.len());

@@ -351,10 +351,17 @@ impl<T: Real> TickSolver<T> {
                         break;
                     }
                     let alpha = rp / pq;
-                    elementwise::axpy(lay, T::of(alpha), &self.p, u);
-                    // r_old = r, r = r_old - alpha q
+                    // u += alpha p; r_old = r, r = r_old - alpha q
                     std::mem::swap(&mut self.r, &mut self.r_old);
-                    elementwise::waxpy(lay, T::of(-alpha), &self.q, &self.r_old, &mut self.r);
+                    elementwise::cg_update(
+                        lay,
+                        T::of(alpha),
+                        &self.p,
+                        &self.q,
+                        u,
+                        &self.r_old,
+                        &mut self.r,
+                    );
                     self.rz_old = Some(rz);
                 }
             }

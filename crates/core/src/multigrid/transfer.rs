@@ -138,10 +138,10 @@ pub fn prolong_add<T: Real>(
 /// `(coarse coordinate, weight)`: one for an even `f`, two for an odd one.
 #[inline(always)]
 fn row_parents(f: usize) -> ([(usize, f64); 2], usize) {
-    if f % 2 == 0 {
+    if f.is_multiple_of(2) {
         ([(f / 2, 1.0), (0, 0.0)], 1)
     } else {
-        ([((f - 1) / 2, 0.5), ((f + 1) / 2, 0.5)], 2)
+        ([(f / 2, 0.5), (f / 2 + 1, 0.5)], 2)
     }
 }
 
