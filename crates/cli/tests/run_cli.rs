@@ -343,3 +343,41 @@ fn run_with_a_udp_bridge() {
     assert!(rows.iter().any(|r| r[7] == 1.0), "contact");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A model far too large for the rate: every tick overruns for compute,
+/// and the summary says which rate the model holds and what to lower (a
+/// 67,626-node box at 10 kHz cannot tick in 100 us on any machine here).
+#[test]
+fn a_tick_too_slow_for_the_rate_gets_a_hint() {
+    let d = tmp("too-slow");
+    let sc = cube_scenario(&d, 0.02);
+    let text = std::fs::read_to_string(&sc)
+        .unwrap()
+        .replace("spacing = 0.1", "spacing = 0.02");
+    std::fs::write(&sc, text).unwrap();
+    let out = d.join("out");
+    let o = bin()
+        .args([
+            "run",
+            sc.to_str().unwrap(),
+            "--rate",
+            "10000",
+            "--no-rt",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(&o);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let hint = stdout
+        .lines()
+        .find(|l| l.starts_with("hint: the tick's compute"))
+        .unwrap_or_else(|| panic!("no hint in:\n{stdout}"));
+    assert!(
+        hint.contains("10000 Hz") && hint.contains("--iterations"),
+        "{hint}"
+    );
+    let s = stats(&out);
+    assert!(s["overrun_causes"]["compute"].as_u64().unwrap() * 2 >= s["ticks"].as_u64().unwrap());
+}

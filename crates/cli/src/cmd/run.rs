@@ -477,7 +477,28 @@ pub fn print_summary(r: &RunReport, out: &Path) {
     for e in r.watchdog.events.iter().take(10) {
         println!("watchdog at t = {:.3} s: {}", e.t_s, e.kind.describe());
     }
+    if let Some(h) = too_slow_hint(r) {
+        println!("hint: {h}");
+    }
     println!("wrote {}", out.display());
+}
+
+/// What to change when the tick's compute does not fit the period: most
+/// ticks overran for compute, so the rate the model can hold and the knobs
+/// that lower the work are named.
+fn too_slow_hint(r: &RunReport) -> Option<String> {
+    let compute = r.overrun_causes.compute;
+    let p99_ok = r.compute_us.p99.is_finite() && r.compute_us.p99 > 0.0;
+    if r.ticks == 0 || compute * 2 < r.ticks || !p99_ok {
+        return None;
+    }
+    let period_us = 1e6 / r.rate_hz;
+    // The rate whose period holds the p99 tick with a 10% margin.
+    let holds_hz = (1e6 / (1.1 * r.compute_us.p99)).floor();
+    Some(format!(
+        "the tick's compute (p99 {:.0} us) does not fit the {:.0} us period of {} Hz; this model holds about {} Hz (--rate), or lower the work per tick with --iterations N or a coarser spacing",
+        r.compute_us.p99, period_us, r.rate_hz, holds_hz
+    ))
 }
 
 fn rt_policy(args_no_rt: bool, pin: &str) -> Result<RtPolicy> {
