@@ -100,6 +100,14 @@ fn quick_json_has_every_case() {
     // The quick liver is small: the step load converges within the limit.
     let k = liver["residual_ticks"].as_u64().expect("residual_ticks");
     assert!((1..=200).contains(&k), "{k}");
+    // The multigrid tick timed on 1 thread and on the case's threads.
+    let mg = &liver["multigrid"];
+    positive(&mg["tick_us"]["p50"], "multigrid.tick_us.p50");
+    assert_eq!(mg["tick_us_threads"]["threads"], liver["threads"]);
+    positive(
+        &mg["tick_us_threads"]["p50"],
+        "multigrid.tick_us_threads.p50",
+    );
 
     let scaling = v["scaling"].as_array().expect("scaling rows");
     for (kernel, threads) in [("fast", 1), ("fast", 2), ("reference", 1)] {

@@ -834,6 +834,23 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         std::hint::black_box(r);
     }
     mg_times.sort_by(f64::total_cmp);
+    // The same ticks with the liver case's threads (the kernels' chunks on
+    // the worker pool; the multigrid's element-wise loops stay on the
+    // calling thread).
+    let mut mg_times_t = Vec::with_capacity(mg_ticks);
+    if o.threads > 1 {
+        let pool = Pool::new(o.threads).context("worker pool")?;
+        mcnn.set_executor(ExecHandle(std::sync::Arc::new(pool)));
+        mcnn.reset();
+        mg.restart();
+        for _ in 0..mg_ticks {
+            let t = Instant::now();
+            let r = mg.tick(&mut mcnn);
+            mg_times_t.push(t.elapsed().as_secs_f64() * 1e6);
+            std::hint::black_box(r);
+        }
+        mg_times_t.sort_by(f64::total_cmp);
+    }
     let multigrid = json!({
         "method": "mg-cg (CG preconditioned by one V-cycle, 1 step per tick)",
         "residual_ticks": count.ticks,
@@ -847,6 +864,12 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         },
         "ticks_timed": mg_ticks,
         "threads": 1,
+        "tick_us_threads": (o.threads > 1).then(|| json!({
+            "threads": o.threads,
+            "p50": quantile(&mg_times_t, 0.5),
+            "p99": quantile(&mg_times_t, 0.99),
+            "max": mg_times_t.last().copied(),
+        })),
     });
     drop(mcnn);
     drop(mg);
@@ -1395,6 +1418,17 @@ fn table(v: &Value) -> String {
             f(&mg["tick_us"]["max"]),
             f(&mg["work_per_tick_sweeps"])
         );
+        let t = &mg["tick_us_threads"];
+        if !t.is_null() {
+            let _ = writeln!(
+                s,
+                "  multigrid tick us ({} threads): p50 {:.0}  p99 {:.0}  max {:.0}",
+                t["threads"],
+                f(&t["p50"]),
+                f(&t["p99"]),
+                f(&t["max"])
+            );
+        }
     }
     if let Some(rows) = v["scaling"].as_array() {
         let _ = writeln!(
