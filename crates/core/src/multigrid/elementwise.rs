@@ -15,7 +15,7 @@
 
 use crate::field::Field3;
 use crate::kernel::Mask;
-use crate::lattice::Lattice;
+use crate::kernel::fast::Plan;
 use crate::real::Real;
 
 /// The spans and runs of a level's cells.
@@ -28,22 +28,17 @@ pub(crate) struct Layout {
 }
 
 impl Layout {
-    /// The layout of `lat.cells` (strictly increasing) with template ids
-    /// `tpl`.
-    pub(crate) fn new(lat: &Lattice, tpl: &[u32]) -> Self {
-        let mut spans: Vec<[u32; 2]> = Vec::new();
-        let mut runs: Vec<[u32; 3]> = Vec::new();
-        for &p in &lat.cells {
-            let t = tpl[p as usize];
-            match spans.last_mut() {
-                Some(s) if s[1] == p => s[1] += 1,
-                _ => spans.push([p, p + 1]),
-            }
-            match runs.last_mut() {
-                Some(r) if r[1] == p && r[2] == t => r[1] += 1,
-                _ => runs.push([p, p + 1, t]),
-            }
-        }
+    /// The layout of the cells of `plan` (the level's fast-kernel plan,
+    /// which finds the spans and runs once), with template ids `tpl`.
+    pub(crate) fn new(plan: &Plan, tpl: &[u32]) -> Self {
+        let spans = plan
+            .node_spans()
+            .map(|r| [r.start as u32, r.end as u32])
+            .collect();
+        let runs = plan
+            .node_runs()
+            .map(|r| [r.start as u32, r.end as u32, tpl[r.start]])
+            .collect();
         Self { spans, runs }
     }
 

@@ -256,7 +256,7 @@ impl<T: Real> Hierarchy<T> {
         let mut h = Self {
             levels,
             fine_lambda_max: 1.0,
-            fine_layout: Layout::new(&cnn.lattice, &cnn.tpl),
+            fine_layout: Layout::new(&cnn.plan, &cnn.tpl),
             coarse,
             opts: *opts,
             fine_cells,
@@ -380,8 +380,8 @@ fn to_ops<T: Real>(
         diag_inv,
         fixed: fixed.to_vec(),
         lambda_max: 1.0,
+        layout: Layout::new(&plan, tpl),
         plan,
-        layout: Layout::new(lat, tpl),
     }
 }
 

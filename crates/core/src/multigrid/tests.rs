@@ -171,7 +171,7 @@ fn row_transfers_agree_with_the_per_cell_transfers() {
 fn element_wise_loops_agree_with_the_reference_kernels() {
     let mut cnn = ball([12, 11, 10]);
     cnn.set_coefficients(0.0, 0.0);
-    let lay = Layout::new(&cnn.lattice, &cnn.tpl);
+    let lay = Layout::new(&cnn.plan, &cnn.tpl);
     let cells = cnn.lattice.cells.clone();
     let fixed = cnn.fixed.clone();
     let none = vec![0 as Mask; cnn.lattice.len()];

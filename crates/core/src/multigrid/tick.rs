@@ -186,7 +186,7 @@ impl<T: Real> TickSolver<T> {
             r_old: z(),
             rz_old: None,
             fine_cells: cnn.cell_count(),
-            layout: Layout::new(&cnn.lattice, &cnn.tpl),
+            layout: Layout::new(&cnn.plan, &cnn.tpl),
         };
         match opts.method {
             TickMethod::Jacobi | TickMethod::Chebyshev => {
