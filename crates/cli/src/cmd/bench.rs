@@ -892,6 +892,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     use hapticell_core::haptics::timing::Stage;
     let mut stage_times: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(o.ticks));
     let mut contact_ticks = 0usize;
+    // Ticks whose physics faulted (non-finite, or a runaway clamped by the
+    // output saturation); the model is reset after each, as the runtime's
+    // safety stage does.
+    let mut fault_ticks = 0usize;
     let mut max_force: f64 = 0.0;
     let t_all = Instant::now();
     for k in 0..o.ticks {
@@ -912,6 +916,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             }
         }
         contact_ticks += usize::from(out.contact);
+        if out.fault {
+            fault_ticks += 1;
+            sim.reset();
+        }
         let f = out.force_n;
         max_force = max_force.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
         if t_all.elapsed().as_secs_f64() > 60.0 && k >= 10 {
@@ -972,6 +980,8 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "stages_note": "each stage of the tick from the scene's own stage timers (hapticell_core::haptics::timing), percentiles over the same ticks as compute_us; the stages sum to a little less than the tick (the glue between them, waking the workers)",
         "ticks": times.len(),
         "contact_ticks": contact_ticks,
+        "fault_ticks": fault_ticks,
+        "fault_note": "ticks whose physics faulted (non-finite state, or a runaway clamped by the output saturation); the model is reset after each, as the runtime's safety stage does",
         "max_force_n": max_force,
         "build_s": build_s,
         "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
@@ -1368,12 +1378,13 @@ fn table(v: &Value) -> String {
         );
         let _ = writeln!(
             s,
-            "  tick compute us: p50 {:.0}  p99 {:.0}  max {:.0}  (over {} ticks, {} in contact)",
+            "  tick compute us: p50 {:.0}  p99 {:.0}  max {:.0}  (over {} ticks, {} in contact, {} faulted)",
             f(&c["p50"]),
             f(&c["p99"]),
             f(&c["max"]),
             l["ticks"],
-            l["contact_ticks"]
+            l["contact_ticks"],
+            l["fault_ticks"]
         );
         let cc = &l["compute_cpu_us"];
         let _ = writeln!(
