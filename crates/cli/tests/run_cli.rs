@@ -202,6 +202,8 @@ fn bad_input_is_one_line_errors() {
         (vec!["--device", "scripted:/nonexistent.csv"], "cannot read"),
         (vec!["--device", "udp:not-an-address"], "address"),
         (vec!["--pin", "x"], "--pin"),
+        (vec!["--iterations", "1"], "at least 2 CG iterations"),
+        (vec!["--iterations", "0"], "at least 2 CG iterations"),
     ];
     for (extra, want) in cases {
         let o = bin()

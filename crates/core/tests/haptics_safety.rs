@@ -5,9 +5,10 @@
 mod haptics_common;
 
 use hapticell_core::haptics::{
-    CouplingConfig, DeviceSpec, Fault, HapticScene, HoldMode, InjectedFault, SceneConfig, StepMode,
+    CouplingConfig, DeviceSpec, Fault, HapticScene, HoldMode, InjectedFault, MIN_TICK_ITERATIONS,
+    SceneConfig, SceneError, StepMode,
 };
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, NodeId, Region};
+use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Method, NodeId, Region};
 use haptics_common::len;
 use proptest::prelude::*;
 
@@ -53,7 +54,9 @@ proptest! {
         let device = if touch { DeviceSpec::touch() } else { DeviceSpec::falcon() };
         let mut cfg = SceneConfig::new(tool_cells * h);
         cfg.device = device;
-        cfg.solve.max_iterations = budget;
+        // (A dynamic tick needs MIN_TICK_ITERATIONS; a quasi-static one
+        // takes any budget.)
+        cfg.solve.max_iterations = if quasi { budget } else { budget.max(MIN_TICK_ITERATIONS.0) };
         cfg.mode = if quasi { StepMode::QuasiStatic } else { StepMode::Dynamic };
         cfg.pipeline.ramp_in_s = ramp;
         cfg.pipeline.max_force_rate_n_per_s = Some(10f64.powf(log_rate));
@@ -80,6 +83,38 @@ proptest! {
         }
         prop_assert!(scene.metrics().peak_force_n <= device.max_force_n);
     }
+}
+
+/// A dynamic tick's budget below the floor that keeps the extrapolated warm
+/// start from growing the error is refused (per method), one at the floor
+/// is taken, and a quasi-static scene takes a budget of one.
+#[test]
+fn dynamic_tick_budgets_below_the_floor_are_refused() {
+    let (cg, jacobi) = MIN_TICK_ITERATIONS;
+    for (method, least) in [(Method::Cg, cg), (Method::Jacobi, jacobi)] {
+        for budget in [0, 1, least - 1, least, least + 1] {
+            let mut cfg = SceneConfig::new(0.02);
+            cfg.solve.method = method;
+            cfg.solve.max_iterations = budget;
+            let r = HapticScene::new(block(Material::liver(), 0.01), cfg);
+            if budget < least {
+                match r {
+                    Err(SceneError::Config { field, value, .. }) => {
+                        assert_eq!(field, "solve.max_iterations");
+                        assert_eq!(value, budget as f64);
+                    }
+                    Err(e) => panic!("{method:?} budget {budget}: wrong error {e}"),
+                    Ok(_) => panic!("{method:?} budget {budget} was accepted"),
+                }
+            } else {
+                assert!(r.is_ok(), "{method:?} budget {budget} was refused");
+            }
+        }
+    }
+    let mut cfg = SceneConfig::new(0.02);
+    cfg.mode = StepMode::QuasiStatic;
+    cfg.solve.max_iterations = 1;
+    assert!(HapticScene::new(block(Material::liver(), 0.01), cfg).is_ok());
 }
 
 fn pressing_scene() -> (HapticScene<f32>, [f64; 3]) {

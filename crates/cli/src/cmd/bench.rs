@@ -140,7 +140,8 @@ pub struct BenchArgs {
     pub residual_limit: Option<usize>,
 
     /// Relaxation iterations per tick (the work budget; default: the
-    /// scenario's, capped at 25, as `hapticell run` does).
+    /// scenario's, capped at 25, as `hapticell run` does; at least 2, as
+    /// the haptic scene requires).
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
 
@@ -192,10 +193,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if !(1..=1_000_000).contains(&ticks) {
         bail!("--ticks {ticks}: use 1 to 1000000");
     }
+    let least = hapticell_core::haptics::MIN_TICK_ITERATIONS.0;
     if let Some(n) = args.iterations
-        && !(1..=100_000).contains(&n)
+        && !(least..=100_000).contains(&n)
     {
-        bail!("--iterations {n}: use 1 to 100000");
+        bail!(
+            "--iterations {n}: use {least} to 100000 (a dynamic haptic tick needs at least {least} CG iterations)"
+        );
     }
     if !(1..=64).contains(&args.threads) {
         bail!("--threads {}: use 1 to 64", args.threads);

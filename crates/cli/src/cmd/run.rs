@@ -82,7 +82,9 @@ pub struct RunArgs {
     pub replay: Option<PathBuf>,
 
     /// Relaxation iterations per tick at most (the tick's work budget;
-    /// default: the scenario's `max_iterations`, capped at 25).
+    /// default: the scenario's `max_iterations`, capped at 25). At least 2:
+    /// one CG iteration per tick lets a fine model run away
+    /// (`hapticell_core::haptics::MIN_TICK_ITERATIONS`).
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
 
@@ -496,7 +498,7 @@ fn too_slow_hint(r: &RunReport) -> Option<String> {
     // The rate whose period holds the p99 tick with a 10% margin.
     let holds_hz = (1e6 / (1.1 * r.compute_us.p99)).floor();
     Some(format!(
-        "the tick's compute (p99 {:.0} us) does not fit the {:.0} us period of {} Hz; this model holds about {} Hz (--rate), or lower the work per tick with --iterations N or a coarser spacing",
+        "the tick's compute (p99 {:.0} us) does not fit the {:.0} us period of {} Hz; this model holds about {} Hz (--rate), or lower the work per tick with --iterations N (at least 2) or a coarser spacing",
         r.compute_us.p99, period_us, r.rate_hz, holds_hz
     ))
 }
@@ -528,6 +530,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     });
     if !(args.rate.is_finite() && (100.0..=10_000.0).contains(&args.rate)) {
         bail!("--rate {} Hz is out of range: use 100 to 10000", args.rate);
+    }
+    let least = hapticell_core::haptics::MIN_TICK_ITERATIONS.0;
+    if let Some(n) = args.iterations
+        && n < least
+    {
+        bail!(
+            "--iterations {n} is too few: a dynamic tick needs at least {least} CG iterations (with one, a fine model runs away; see BENCHMARKS.md)"
+        );
     }
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)

@@ -27,5 +27,8 @@ pub use contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, Held, HoldMode, Resolution
 pub use device::{DeviceError, DeviceSpec};
 pub use force::{CouplingConfig, ForcePipeline, PipelineConfig, Stages, clamp_len};
 pub use metrics::SessionMetrics;
-pub use scene::{Fault, HapticScene, InjectedFault, SceneConfig, SceneError, StepMode, TickOutput};
+pub use scene::{
+    Fault, HapticScene, InjectedFault, MIN_TICK_ITERATIONS, SceneConfig, SceneError, StepMode,
+    TickOutput,
+};
 pub use timing::{Stage, StageClock, StageTimer, StageTimes};

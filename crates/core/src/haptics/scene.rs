@@ -93,6 +93,27 @@ pub enum StepMode {
     QuasiStatic,
 }
 
+/// Fewest relaxation iterations per dynamic tick that a scene accepts,
+/// per method: `(conjugate gradients, Jacobi)`.
+///
+/// A dynamic tick is warm-started from the extrapolation of the last two
+/// levels (see [`Cnn::step`]), which puts back into the next start about
+/// `9/4` of the error a budget-limited solve left in the velocities; the
+/// tick's iterations must contract the error by more than that, or it
+/// grows from tick to tick. Measured (`hapticell bench --only liver`, the
+/// 56,289-node 20 cm liver at 2.9 mm, f32): with **one** CG iteration per
+/// tick the largest displacement grew during the static hold from the
+/// tool's 3.5 mm to 17 cm within 1,500 ticks while the relative residual
+/// crept from 1e-4 to 1e-2, and the rendered force reached 7.5 N (a
+/// Falcon's 8 N cap) before the runaway check (the output saturation at
+/// the model's extent) fired; with two or three it stayed at 3.5 mm,
+/// the residual near 1e-5 and the force at 0.03 N. On the 11,976-node
+/// liver at 5 mm, one Jacobi sweep per tick ran away within 2.5 s (0.34 m),
+/// three tracked the converged force within 6.4% of its peak. A finer
+/// model or another method may need more: this is a floor, not a
+/// guarantee.
+pub const MIN_TICK_ITERATIONS: (usize, usize) = (2, 3);
+
 /// How a scene is set up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneConfig {
@@ -323,6 +344,25 @@ impl<T: Real> HapticScene<T> {
                 value: config.solve.tolerance,
                 why: "must be a non-negative finite number",
             });
+        }
+        if config.mode == StepMode::Dynamic {
+            let (least, why) = match config.solve.method {
+                Method::Cg => (
+                    MIN_TICK_ITERATIONS.0,
+                    "must be at least 2 for dynamic CG ticks: one iteration per tick lets the extrapolated warm start grow the error until the tissue runs away (see MIN_TICK_ITERATIONS)",
+                ),
+                Method::Jacobi => (
+                    MIN_TICK_ITERATIONS.1,
+                    "must be at least 3 for dynamic Jacobi ticks: fewer sweeps per tick let the extrapolated warm start grow the error until the tissue runs away (see MIN_TICK_ITERATIONS)",
+                ),
+            };
+            if config.solve.max_iterations < least {
+                return Err(SceneError::Config {
+                    field: "solve.max_iterations",
+                    value: config.solve.max_iterations as f64,
+                    why,
+                });
+            }
         }
         let margin_cap_m = match config.max_tracked_displacement_m {
             Some(m) => positive("max_tracked_displacement_m", m)?,
