@@ -12,7 +12,7 @@
 //! ```
 //!
 //! Defaults: 56,000 nodes, 3,000 ticks of 1 ms, budgets 1 2 3 25, and a
-//! converged reference (tolerance 1e-10 in f32's reach, 400 iterations at
+//! converged reference (tolerance 1e-7, about f32's reach, 300 iterations at
 //! most) whose largest displacement the others are compared with.
 
 use std::path::Path;
@@ -60,10 +60,10 @@ fn main() {
         })
         .collect();
     runs.push((
-        "converged (1e-10, <= 400)".into(),
+        "converged (1e-7, <= 300)".into(),
         SolveOptions {
-            tolerance: 1e-10,
-            max_iterations: 400,
+            tolerance: 1e-7,
+            max_iterations: 300,
             method: Method::Cg,
         },
     ));
