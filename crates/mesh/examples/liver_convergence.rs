@@ -17,7 +17,6 @@
 //! measured time per tick on this machine (one thread, the kernels the
 //! solver calls at the time of the run).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use hapticell_core::exec::Serial;
@@ -32,12 +31,9 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let nodes: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(50_000);
     let max_ticks: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver-smooth.obj");
-    if !path.exists() {
-        eprintln!("note: {} is absent; nothing to do", path.display());
+    let Some(path) = liver_model::shared_obj() else {
         return;
-    }
+    };
     let t0 = Instant::now();
     let mut cnn = liver(&path, nodes);
     eprintln!(

@@ -14,7 +14,6 @@
 //! one timed fast fine sweep, and the p50 of each; the time to 1e-3 is
 //! ticks times the tick's p50. See `docs/solver.md`.
 
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -59,13 +58,11 @@ fn main() {
     };
     let threads = flag("--threads").unwrap_or(1);
     let reps = flag("--reps").unwrap_or(100).max(1);
-    let path = Path::new("/work/shared/data/liver-smooth.obj");
-    if !path.exists() {
-        eprintln!("note: {} is absent; nothing to do", path.display());
+    let Some(path) = liver_model::shared_obj() else {
         return;
-    }
+    };
     let t0 = Instant::now();
-    let mut cnn = liver_model::liver(path, nodes);
+    let mut cnn = liver_model::liver(&path, nodes);
     if threads >= 2 {
         cnn.set_executor(ExecHandle(Arc::new(Scoped)));
     }

@@ -15,7 +15,6 @@
 //! converged reference (tolerance 1e-7, about f32's reach, 300 iterations at
 //! most) whose largest displacement the others are compared with.
 
-use std::path::Path;
 use std::time::Instant;
 
 use hapticell_core::{Method, SolveOptions};
@@ -31,13 +30,11 @@ fn main() {
     if budgets.is_empty() {
         budgets = vec![1, 2, 3, 25];
     }
-    let path = Path::new("/work/shared/data/liver-smooth.obj");
-    if !path.exists() {
-        eprintln!("note: {} is absent; nothing to do", path.display());
+    let Some(path) = liver_model::shared_obj() else {
         return;
-    }
+    };
     let t0 = Instant::now();
-    let mut cnn = liver_model::liver(path, nodes);
+    let mut cnn = liver_model::liver(&path, nodes);
     println!(
         "liver: {} cells, h = {:.2} mm, built in {:.1} s; {} ticks of 1 ms per budget",
         cnn.cell_count(),

@@ -7,7 +7,6 @@
 //! a 20 cm liver, voxelized to at least 50,000 cells, the lowest 20% of its
 //! height fixed, -10 Pa on a 5 cm x 5 cm patch of its top.
 
-mod common;
 #[path = "common/liver_model.rs"]
 mod liver_model;
 
@@ -15,7 +14,7 @@ use hapticell_core::multigrid::{TickMethod, TickOptions, TickSolver, residual_ti
 
 #[test]
 fn liver_step_load_converges_within_50_ticks() {
-    let Some(path) = common::data("liver-smooth.obj") else {
+    let Some(path) = liver_model::shared_obj() else {
         return;
     };
     let mut cnn = liver_model::liver(&path, 50_000);
