@@ -62,10 +62,35 @@ fn quick_json_has_every_case() {
     for row in sweep {
         let d = row["max_diff_to_reference_m"].as_f64().unwrap();
         assert!(d < 1e-9, "kernel {} differs by {d} m", row["kernel"]);
+        // The roofline: useful multiply-adds per node (an interior hex
+        // template has 153 nonzero coefficients of 243; boundary cells
+        // fewer) and a fraction of the measured peak, which no kernel can
+        // exceed.
+        let m = positive(&row["multiply_adds_per_node"], "multiply_adds_per_node");
+        assert!((20.0..=153.0).contains(&m), "{row}");
+        let frac = positive(&row["fraction_of_fma_peak"], "fraction_of_fma_peak");
+        assert!(frac < 1.0, "a kernel above the machine's peak: {row}");
     }
+    let peak = &v["fma_peak"];
+    let (one, two) = (
+        positive(&peak["multiply_adds_per_s_1_thread"], "peak 1 thread"),
+        positive(&peak["multiply_adds_per_s_2_threads"], "peak 2 threads"),
+    );
+    assert!(one > 1e8 && two > 1e8, "{peak}");
 
     let liver = &v["liver"];
     assert!(liver["nodes"].as_u64().unwrap() > 100);
+    // The tick's operator work: a dynamic CG tick runs the step's bias,
+    // the starting residual and one operator apply per iteration, and at
+    // the peak that work takes less than the step took.
+    let passes = positive(&liver["operator_passes_per_tick"], "passes per tick");
+    assert!((1.0..=40.0).contains(&passes), "{passes} passes per tick");
+    positive(&liver["multiply_adds_per_pass"], "multiply_adds_per_pass");
+    let frac = positive(
+        &liver["operator_bound_fraction_of_step_p50"],
+        "operator bound fraction",
+    );
+    assert!(frac < 1.0, "the step beat the machine's peak: {frac}");
     let c = &liver["compute_us"];
     let (p50, p99, max) = (
         positive(&c["p50"], "p50"),

@@ -519,6 +519,61 @@ fn hex_interior_template_skips_structural_zeros() {
 }
 
 #[test]
+fn multiply_adds_and_operator_passes_are_counted() {
+    let pb = Problem::new(0x5eed_0042, [19, 9, 7], 4, 80, 20);
+    let op = pb.op();
+    let plan = Plan::for_operator(&op, &[]);
+    // The multiply-adds of a pass: each cell's nonzero coefficients.
+    let want: u64 = pb
+        .cells
+        .iter()
+        .map(|&p| {
+            let t = &pb.table[pb.tpl[p as usize] as usize];
+            t.iter().filter(|&&c| c != 0.0).count() as u64
+        })
+        .sum();
+    assert!(want > 0);
+    assert_eq!(plan.multiply_adds(), want);
+    // One pass per whole-field operator call, whatever the executor; the
+    // element-wise calls count none.
+    let len = pb.len();
+    let (mut out, mut r, mut z, mut p) = (
+        Field3::<f32>::zeros(len),
+        Field3::<f32>::zeros(len),
+        Field3::<f32>::zeros(len),
+        Field3::<f32>::zeros(len),
+    );
+    assert_eq!(plan.operator_passes(), 0);
+    let execs: [&dyn Executor; 2] = [&Serial, &Scoped];
+    for (k, exec) in execs.into_iter().enumerate() {
+        let base = 4 * k as u64;
+        plan.apply_masked(&op, &pb.fixed, &pb.x, &mut out, exec);
+        assert_eq!(plan.operator_passes(), base + 1);
+        plan.residual(&op, &pb.fixed, &pb.b, &pb.x, &mut r, exec);
+        plan.residual_precondition(
+            &op,
+            &pb.fixed,
+            &pb.block_inv,
+            &pb.diag_inv,
+            &pb.b,
+            &pb.x,
+            &mut r,
+            &mut z,
+            &mut p,
+            exec,
+        );
+        plan.sweep(&pb.sweep(1.0), &pb.x, &mut out, exec);
+        plan.dot(&pb.x, &pb.b, exec);
+        plan.axpy(0.5, &pb.x, &mut out, exec);
+        assert_eq!(plan.operator_passes(), base + 4);
+    }
+    // A clone carries the count on and counts on its own.
+    let copy = plan.clone();
+    copy.apply_masked(&op, &pb.fixed, &pb.x, &mut out, &Serial);
+    assert_eq!((plan.operator_passes(), copy.operator_passes()), (8, 9));
+}
+
+#[test]
 fn solves_agree_with_the_reference_path() {
     use hapticell_core::{Method, SolveOptions};
     for method in [Method::Cg, Method::Jacobi] {

@@ -88,10 +88,16 @@ pub enum Precision {
   memory   peak resident memory (VmHWM) of building and stepping a 1,000,000-node phantom,
            in a child process of its own.
 
+With sweep or liver, the run first times the machine's multiply-add peak (register-only
+vector loops on 1 and 2 threads, fma_peak) and measures the kernels against it: each
+sweep row's fraction_of_fma_peak, and the liver tick's operator_bound_us, the least time
+its operator passes (operator_passes_per_tick x multiply_adds_per_pass) can take here.
+
 Prints a table, or with --json exactly one JSON object on standard output:
 {\"sweep\": [{\"kernel\", \"nodes\", \"threads\", \"node_sweeps_per_s\", ...}], \"liver\": {\"nodes\",
 \"residual_ticks\", \"compute_us\": {\"p50\", \"p99\", \"max\"}, ...}, \"scaling\": [...],
-\"memory\": {...}, \"peak_rss_mb\", \"machine\": {...}}. Progress goes to standard error.
+\"memory\": {...}, \"peak_rss_mb\", \"fma_peak\": {...}, \"machine\": {...}}. Progress goes to
+standard error.
 The full run takes a few minutes; --quick runs small versions of every case in seconds
 (for CI: the numbers mean nothing there).",
     after_help = "Examples:
@@ -244,10 +250,24 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut out = serde_json::Map::new();
     out.insert("machine".into(), machine());
     out.insert("quick".into(), json!(q));
+    // The roof: the machine's multiply-add peak, measured in this run.
+    let peak = (has(Case::Sweep) || has(Case::Liver)).then(|| {
+        progress("peak: register-only multiply-adds on 1 and 2 threads");
+        FmaPeak::measure(q)
+    });
+    if let Some(p) = &peak {
+        out.insert("fma_peak".into(), p.json());
+    }
     if has(Case::Sweep) {
         progress("sweep: the 64 x 64 x 32-node box");
         let box_nodes = if q { [16, 16, 8] } else { [64, 64, 32] };
-        let rows = sweep_case(box_nodes, repeats)?;
+        let mut rows = sweep_case(box_nodes, repeats)?;
+        if let Some(p) = &peak {
+            for r in &mut rows {
+                r.fraction_of_fma_peak =
+                    r.node_sweeps_per_s * r.multiply_adds_per_node / p.per_s(r.threads);
+            }
+        }
         out.insert("sweep".into(), serde_json::to_value(rows)?);
     }
     if has(Case::Liver) {
@@ -263,10 +283,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 RESIDUAL_TICK_LIMIT
             }),
         };
-        let v = match args.precision {
+        let mut v = match args.precision {
             Precision::F32 => liver_case::<f32>(&l)?,
             Precision::F64 => liver_case::<f64>(&l)?,
         };
+        if let Some(p) = &peak {
+            add_operator_bound(&mut v, p);
+        }
         out.insert("liver".into(), v);
     }
     if has(Case::Scaling) {
@@ -431,6 +454,14 @@ pub struct SweepRow {
     /// Largest difference to the reference kernel's output over one
     /// sweep from the same state (m); 0 for the reference itself.
     pub max_diff_to_reference_m: f64,
+    /// Useful multiply-adds per node-sweep: the operator's nonzero
+    /// coefficients per cell ([`Plan::multiply_adds`](hapticell_core::kernel::fast::Plan::multiply_adds)
+    /// over the cells; the same count for both kernels).
+    pub multiply_adds_per_node: f64,
+    /// `node_sweeps_per_s * multiply_adds_per_node` over the machine's
+    /// multiply-add peak on as many threads, measured in the same run
+    /// (`fma_peak`); 0 if it was not measured.
+    pub fraction_of_fma_peak: f64,
 }
 
 /// The benchmark box: `nodes` grid nodes per axis, 5 mm spacing, liver
@@ -571,7 +602,95 @@ fn sweep_case(box_nodes: [usize; 3], repeats: usize) -> Result<Vec<SweepRow>> {
         }
     }
     cnn.plan_mut().set_level(best);
+    let per_node = cnn.plan().multiply_adds() as f64 / cells.len().max(1) as f64;
+    for r in &mut rows {
+        r.multiply_adds_per_node = per_node;
+    }
     Ok(rows)
+}
+
+// ----- roofline -------------------------------------------------------
+
+/// The machine's multiply-add peak at the fast kernels' SIMD level
+/// ([`hapticell_core::kernel::peak`]): register-only loops on 1 and 2
+/// threads at once, median of repeated runs.
+struct FmaPeak {
+    level: Level,
+    /// Multiply-adds per second on 1 and on 2 threads.
+    per_s: [f64; 2],
+}
+
+impl FmaPeak {
+    fn measure(quick: bool) -> Self {
+        use hapticell_core::kernel::peak;
+        let level = Level::detect();
+        // About 10 ms per run at the lane count of this level.
+        let rounds = (if quick { 3_200_000 } else { 32_000_000 }) / level.lanes() as u64;
+        let per_round = peak::multiply_adds_per_round(level) as f64;
+        let want = peak::closed_form(rounds);
+        let mut per_s = [0.0; 2];
+        for (k, threads) in [1usize, 2].into_iter().enumerate() {
+            let mut rates = Vec::with_capacity(7);
+            for _ in 0..7 {
+                let barrier = std::sync::Barrier::new(threads);
+                let rate: f64 = std::thread::scope(|sc| {
+                    let handles: Vec<_> = (0..threads)
+                        .map(|_| {
+                            sc.spawn(|| {
+                                barrier.wait();
+                                let t = Instant::now();
+                                let x = peak::multiply_add_loop(level, rounds);
+                                let s = t.elapsed().as_secs_f64();
+                                debug_assert!((x - want).abs() <= 1e-3 * want.abs());
+                                std::hint::black_box(x);
+                                rounds as f64 * per_round / s.max(1e-9)
+                            })
+                        })
+                        .collect();
+                    handles.into_iter().map(|h| h.join().unwrap_or(0.0)).sum()
+                });
+                rates.push(rate);
+            }
+            per_s[k] = median(&mut rates);
+        }
+        Self { level, per_s }
+    }
+
+    /// The peak on `threads` threads (2 and more: the 2-thread figure).
+    fn per_s(&self, threads: usize) -> f64 {
+        self.per_s[usize::from(threads > 1)]
+    }
+
+    fn json(&self) -> Value {
+        json!({
+            "simd": self.level.name(),
+            "multiply_adds_per_s_1_thread": self.per_s[0],
+            "multiply_adds_per_s_2_threads": self.per_s[1],
+            "note": "register-only vector multiply-add loops (hapticell_core::kernel::peak), f32 lanes, median of 7 runs: no kernel of multiply-adds can exceed this on this machine",
+        })
+    }
+}
+
+/// Adds to the liver case the lower bound its tick's operator work puts on
+/// the step: operator passes per tick times multiply-adds per pass over
+/// the multiply-add peak on the case's threads.
+fn add_operator_bound(v: &mut Value, p: &FmaPeak) {
+    let passes = v["operator_passes_per_tick"].as_f64();
+    let madds = v["multiply_adds_per_pass"].as_f64();
+    let threads = v["threads"].as_u64().unwrap_or(1) as usize;
+    let step_p50 = v["stages_us"]["step"]["p50"].as_f64();
+    if let (Some(passes), Some(madds), Some(o)) = (passes, madds, v.as_object_mut()) {
+        let bound_us = passes * madds / p.per_s(threads) * 1e6;
+        o.insert("operator_bound_us".into(), json!(bound_us));
+        o.insert(
+            "operator_bound_fraction_of_step_p50".into(),
+            json!(step_p50.map(|s| bound_us / s)),
+        );
+        o.insert(
+            "operator_bound_note".into(),
+            json!("the least time the tick's operator passes can take at the machine's multiply-add peak on these threads (fma_peak), with no memory traffic and no element-wise work: operator_passes_per_tick * multiply_adds_per_pass / peak"),
+        );
+    }
 }
 
 fn max_diff(cells: &[u32], a: &Field3<f32>, b: &Field3<f32>) -> f64 {
@@ -612,6 +731,8 @@ fn sweep_row(
         cpu_ms: cpu_med * 1e3,
         repeats,
         max_diff_to_reference_m: diff,
+        multiply_adds_per_node: 0.0,
+        fraction_of_fma_peak: 0.0,
     }
 }
 
@@ -901,6 +1022,7 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     // safety stage does.
     let mut fault_ticks = 0usize;
     let mut max_force: f64 = 0.0;
+    let passes_before = sim.scene().cnn().plan().operator_passes();
     let t_all = Instant::now();
     for k in 0..o.ticks {
         let t_path = end * (k as f64 + 0.5) / o.ticks as f64;
@@ -931,6 +1053,9 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             break;
         }
     }
+    let passes_per_tick = (sim.scene().cnn().plan().operator_passes() - passes_before) as f64
+        / times.len().max(1) as f64;
+    let multiply_adds_per_pass = sim.scene().cnn().plan().multiply_adds();
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     times.sort_by(f64::total_cmp);
     let p50 = quantile(&times, 0.5);
@@ -987,6 +1112,8 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "fault_ticks": fault_ticks,
         "fault_note": "ticks whose physics faulted (non-finite state, or a runaway clamped by the output saturation); the model is reset after each, as the runtime's safety stage does",
         "max_force_n": max_force,
+        "operator_passes_per_tick": fast.then_some(passes_per_tick),
+        "multiply_adds_per_pass": multiply_adds_per_pass,
         "build_s": build_s,
         "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
     }))
@@ -1338,11 +1465,21 @@ fn table(v: &Value) -> String {
     if v["quick"].as_bool() == Some(true) {
         let _ = writeln!(s, "(--quick: small cases, the numbers mean nothing)");
     }
+    let pk = &v["fma_peak"];
+    if pk.is_object() {
+        let _ = writeln!(
+            s,
+            "multiply-add peak ({}, registers only): {:.1} G/s on 1 thread, {:.1} G/s on 2",
+            t(&pk["simd"]),
+            f(&pk["multiply_adds_per_s_1_thread"]) / 1e9,
+            f(&pk["multiply_adds_per_s_2_threads"]) / 1e9
+        );
+    }
     if let Some(rows) = v["sweep"].as_array() {
         let _ = writeln!(s, "\nsweep (hex templates, f32, median of repeated sweeps)");
         let _ = writeln!(
             s,
-            "  {:<10} {:<9} {:>8} {:>7} {:>16} {:>10} {:>8} {:>12}",
+            "  {:<10} {:<9} {:>8} {:>7} {:>16} {:>10} {:>8} {:>12} {:>7}",
             "kernel",
             "simd",
             "nodes",
@@ -1350,12 +1487,13 @@ fn table(v: &Value) -> String {
             "M node-sweeps/s",
             "median ms",
             "cpu ms",
-            "diff to ref"
+            "diff to ref",
+            "% peak"
         );
         for r in rows {
             let _ = writeln!(
                 s,
-                "  {:<10} {:<9} {:>8} {:>7} {:>16.1} {:>10.3} {:>8.3} {:>12.1e}",
+                "  {:<10} {:<9} {:>8} {:>7} {:>16.1} {:>10.3} {:>8.3} {:>12.1e} {:>7.1}",
                 t(&r["kernel"]),
                 t(&r["simd"]),
                 t(&r["nodes"]),
@@ -1363,7 +1501,8 @@ fn table(v: &Value) -> String {
                 f(&r["node_sweeps_per_s"]) / 1e6,
                 f(&r["median_ms"]),
                 f(&r["cpu_ms"]),
-                f(&r["max_diff_to_reference_m"])
+                f(&r["max_diff_to_reference_m"]),
+                100.0 * f(&r["fraction_of_fma_peak"])
             );
         }
     }
@@ -1398,6 +1537,17 @@ fn table(v: &Value) -> String {
             f(&cc["p99"]),
             f(&cc["max"])
         );
+        if let (Some(passes), Some(bound)) = (
+            l["operator_passes_per_tick"].as_f64(),
+            l["operator_bound_us"].as_f64(),
+        ) {
+            let _ = writeln!(
+                s,
+                "  operator: {passes:.2} passes per tick of {:.1} M multiply-adds; at the machine's peak at least {bound:.0} us ({:.0}% of the step's p50)",
+                f(&l["multiply_adds_per_pass"]) / 1e6,
+                100.0 * f(&l["operator_bound_fraction_of_step_p50"])
+            );
+        }
         let st = &l["stages_us"];
         if st.is_object() {
             let _ = write!(s, "  tick stages us (p50 / p99):");

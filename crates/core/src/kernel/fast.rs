@@ -249,6 +249,28 @@ pub struct Plan {
     node_hi: usize,
     off_min: isize,
     off_max: isize,
+    /// Multiply-adds of one operator pass (nonzero coefficients summed
+    /// over the cells).
+    multiply_adds: u64,
+    /// Whole-field operator passes run so far.
+    passes: PassCount,
+}
+
+/// A counter of operator passes that a shared plan bumps (a clone starts
+/// from the original's count).
+#[derive(Debug, Default)]
+struct PassCount(AtomicU64);
+
+impl Clone for PassCount {
+    fn clone(&self) -> Self {
+        Self(AtomicU64::new(self.0.load(Ordering::Relaxed)))
+    }
+}
+
+impl PassCount {
+    fn bump(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
 }
 
 impl Plan {
@@ -362,6 +384,13 @@ impl Plan {
             (Some(&a), Some(&b)) => (a as usize, b as usize + 1),
             _ => (0, 0),
         };
+        let multiply_adds = runs
+            .iter()
+            .map(|r| {
+                let t = tpl[r.start as usize] as usize;
+                r.len as u64 * u64::from(starts[t][9] - starts[t][0])
+            })
+            .sum();
         Self {
             level: Level::detect(),
             runs,
@@ -376,6 +405,8 @@ impl Plan {
             node_hi,
             off_min: offsets.iter().copied().min().unwrap_or(0),
             off_max: offsets.iter().copied().max().unwrap_or(0),
+            multiply_adds,
+            passes: PassCount::default(),
         }
     }
 
@@ -427,6 +458,25 @@ impl Plan {
     /// Nonzero coefficients visited per node of template `t`.
     pub fn nonzeros(&self, t: usize) -> usize {
         (self.starts[t][9] - self.starts[t][0]) as usize
+    }
+
+    /// Multiply-adds of one pass of the operator over the plan's cells: the
+    /// nonzero coefficients of each cell's template, summed (the useful
+    /// arithmetic of [`Plan::apply_masked`], [`Plan::residual`],
+    /// [`Plan::sweep`] and the other whole-field operator calls, without
+    /// their element-wise epilogues). With
+    /// [`peak`](super::peak) it bounds a pass's time from below.
+    pub fn multiply_adds(&self) -> u64 {
+        self.multiply_adds
+    }
+
+    /// Whole-field operator passes this plan has run (each call of
+    /// [`Plan::sweep`], [`Plan::apply_dot`] / [`Plan::apply_masked`],
+    /// [`Plan::residual`], [`Plan::residual_precondition`] and
+    /// [`Plan::step_bias`] counts one, whatever the executor); the
+    /// benchmarks read it to count a tick's operator work.
+    pub fn operator_passes(&self) -> u64 {
+        self.passes.0.load(Ordering::Relaxed)
     }
 
     /// Checks that fields of `len` nodes cover every neighbour of every
@@ -1316,6 +1366,7 @@ impl Plan {
         out: &mut Field3<f32>,
         exec: &dyn Executor,
     ) -> f64 {
+        self.passes.bump();
         let share = FieldShare::new(out);
         reduce(self, exec, &|i| {
             let r = self.chunk_nodes(i);
@@ -1348,6 +1399,7 @@ impl Plan {
         out: &mut Field3<f32>,
         exec: &dyn Executor,
     ) -> f64 {
+        self.passes.bump();
         let share = FieldShare::new(out);
         reduce(self, exec, &|i| {
             let r = self.chunk_nodes(i);
@@ -1375,6 +1427,7 @@ impl Plan {
         r: &mut Field3<f32>,
         exec: &dyn Executor,
     ) -> f64 {
+        self.passes.bump();
         let share = FieldShare::new(r);
         reduce(self, exec, &|i| {
             let nr = self.chunk_nodes(i);
@@ -1410,6 +1463,7 @@ impl Plan {
         p: &mut Field3<f32>,
         exec: &dyn Executor,
     ) -> (f64, f64) {
+        self.passes.bump();
         let (rs, zs, ps) = (FieldShare::new(r), FieldShare::new(z), FieldShare::new(p));
         reduce2(self, exec, &|i| {
             let nr = self.chunk_nodes(i);
@@ -1453,6 +1507,7 @@ impl Plan {
         out: &mut Field3<f32>,
         exec: &dyn Executor,
     ) {
+        self.passes.bump();
         let share = FieldShare::new(out);
         reduce(self, exec, &|i| {
             let nr = self.chunk_nodes(i);

@@ -11,6 +11,8 @@
 //!   AVX-512, AVX2+FMA or the baseline (SSE2) build, and split into fixed
 //!   chunks that an [`crate::exec::Executor`] runs on several workers with
 //!   deterministic reductions.
+//! * [`peak`] is the machine's multiply-add peak (a register-only loop at
+//!   each SIMD level): the roof the benchmarks measure the kernels against.
 //!
 //! # The operator
 //!
@@ -26,6 +28,7 @@
 //! copied in [`sweep_range`].
 
 pub mod fast;
+pub mod peak;
 pub mod reference;
 mod simd;
 
