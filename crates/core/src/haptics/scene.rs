@@ -346,6 +346,9 @@ impl<T: Real> HapticScene<T> {
             });
         }
         if config.mode == StepMode::Dynamic {
+            // The messages spell the floors out (`why` is a static string):
+            // this fails to compile if the constant moves without them.
+            const _: () = assert!(MIN_TICK_ITERATIONS.0 == 2 && MIN_TICK_ITERATIONS.1 == 3);
             let (least, why) = match config.solve.method {
                 Method::Cg => (
                     MIN_TICK_ITERATIONS.0,
