@@ -91,6 +91,16 @@ fn quick_json_has_every_case() {
         "operator bound fraction",
     );
     assert!(frac < 1.0, "the step beat the machine's peak: {frac}");
+    // Every cell is in one run-length bin.
+    let bins = liver["cells_by_run_length"]
+        .as_object()
+        .expect("cells_by_run_length");
+    assert_eq!(bins.len(), 6, "{bins:?}");
+    let total: f64 = bins.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!(
+        (total - 1.0).abs() < 1e-9,
+        "run-length shares sum to {total}"
+    );
     let c = &liver["compute_us"];
     let (p50, p99, max) = (
         positive(&c["p50"], "p50"),

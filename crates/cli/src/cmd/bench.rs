@@ -671,6 +671,30 @@ impl FmaPeak {
     }
 }
 
+/// The share of a plan's cells in runs of length 1, 2-3, 4-7, 8-15, 16-31
+/// and 32 or more (the fast kernels' vector widths and per-cell path).
+fn run_length_shares(plan: &hapticell_core::kernel::fast::Plan) -> Value {
+    const BINS: [(&str, usize); 6] = [
+        ("1", 1),
+        ("2-3", 3),
+        ("4-7", 7),
+        ("8-15", 15),
+        ("16-31", 31),
+        ("32+", usize::MAX),
+    ];
+    let mut cells = [0usize; 6];
+    for r in plan.node_runs() {
+        let k = BINS.iter().position(|&(_, hi)| r.len() <= hi).unwrap_or(5);
+        cells[k] += r.len();
+    }
+    let total = plan.cells().max(1) as f64;
+    let mut m = serde_json::Map::new();
+    for ((name, _), c) in BINS.iter().zip(cells) {
+        m.insert((*name).into(), json!(c as f64 / total));
+    }
+    Value::Object(m)
+}
+
 /// Adds to the liver case the lower bound its tick's operator work puts on
 /// the step: operator passes per tick times multiply-adds per pass over
 /// the multiply-add peak on the case's threads.
@@ -1056,6 +1080,7 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     let passes_per_tick = (sim.scene().cnn().plan().operator_passes() - passes_before) as f64
         / times.len().max(1) as f64;
     let multiply_adds_per_pass = sim.scene().cnn().plan().multiply_adds();
+    let run_lengths = run_length_shares(sim.scene().cnn().plan());
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     times.sort_by(f64::total_cmp);
     let p50 = quantile(&times, 0.5);
@@ -1114,6 +1139,8 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "max_force_n": max_force,
         "operator_passes_per_tick": fast.then_some(passes_per_tick),
         "multiply_adds_per_pass": multiply_adds_per_pass,
+        "cells_by_run_length": run_lengths,
+        "cells_by_run_length_note": "the share of the cells in runs (consecutive cells of one template) of each length: runs of 1-3 take the fast kernels' per-cell path, 4-7 their 4-lane vectors",
         "build_s": build_s,
         "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
     }))
@@ -1547,6 +1574,14 @@ fn table(v: &Value) -> String {
                 f(&l["multiply_adds_per_pass"]) / 1e6,
                 100.0 * f(&l["operator_bound_fraction_of_step_p50"])
             );
+        }
+        let runs = &l["cells_by_run_length"];
+        if runs.is_object() {
+            let _ = write!(s, "  cells by run length:");
+            for k in ["1", "2-3", "4-7", "8-15", "16-31", "32+"] {
+                let _ = write!(s, "  {k}: {:.1}%", 100.0 * f(&runs[k]));
+            }
+            let _ = writeln!(s);
         }
         let st = &l["stages_us"];
         if st.is_object() {
