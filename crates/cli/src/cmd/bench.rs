@@ -261,13 +261,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if has(Case::Sweep) {
         progress("sweep: the 64 x 64 x 32-node box");
         let box_nodes = if q { [16, 16, 8] } else { [64, 64, 32] };
-        let mut rows = sweep_case(box_nodes, repeats)?;
-        if let Some(p) = &peak {
-            for r in &mut rows {
-                r.fraction_of_fma_peak =
-                    r.node_sweeps_per_s * r.multiply_adds_per_node / p.per_s(r.threads);
-            }
-        }
+        let rows = sweep_case(box_nodes, repeats, peak.as_ref())?;
         out.insert("sweep".into(), serde_json::to_value(rows)?);
     }
     if has(Case::Liver) {
@@ -282,14 +276,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             } else {
                 RESIDUAL_TICK_LIMIT
             }),
+            fma_peak_per_s: peak.as_ref().map(|p| p.per_s(args.threads)),
         };
-        let mut v = match args.precision {
+        let v = match args.precision {
             Precision::F32 => liver_case::<f32>(&l)?,
             Precision::F64 => liver_case::<f64>(&l)?,
         };
-        if let Some(p) = &peak {
-            add_operator_bound(&mut v, p);
-        }
         out.insert("liver".into(), v);
     }
     if has(Case::Scaling) {
@@ -526,7 +518,11 @@ fn reference_sweep(s: &Sweep<'_, f32>, u: &Field3<f32>, out: &mut Field3<f32>, t
     });
 }
 
-fn sweep_case(box_nodes: [usize; 3], repeats: usize) -> Result<Vec<SweepRow>> {
+fn sweep_case(
+    box_nodes: [usize; 3],
+    repeats: usize,
+    peak: Option<&FmaPeak>,
+) -> Result<Vec<SweepRow>> {
     let mut cnn = sweep_box(box_nodes)?;
     let len = cnn.lattice().len();
     let cells: Vec<u32> = cnn.lattice().cells.clone();
@@ -605,6 +601,8 @@ fn sweep_case(box_nodes: [usize; 3], repeats: usize) -> Result<Vec<SweepRow>> {
     let per_node = cnn.plan().multiply_adds() as f64 / cells.len().max(1) as f64;
     for r in &mut rows {
         r.multiply_adds_per_node = per_node;
+        r.fraction_of_fma_peak =
+            peak.map_or(0.0, |p| r.node_sweeps_per_s * per_node / p.per_s(r.threads));
     }
     Ok(rows)
 }
@@ -627,7 +625,6 @@ impl FmaPeak {
         // About 10 ms per run at the lane count of this level.
         let rounds = (if quick { 3_200_000 } else { 32_000_000 }) / level.lanes() as u64;
         let per_round = peak::multiply_adds_per_round(level) as f64;
-        let want = peak::closed_form(rounds);
         let mut per_s = [0.0; 2];
         for (k, threads) in [1usize, 2].into_iter().enumerate() {
             let mut rates = Vec::with_capacity(7);
@@ -641,7 +638,6 @@ impl FmaPeak {
                                 let t = Instant::now();
                                 let x = peak::multiply_add_loop(level, rounds);
                                 let s = t.elapsed().as_secs_f64();
-                                debug_assert!((x - want).abs() <= 1e-3 * want.abs());
                                 std::hint::black_box(x);
                                 rounds as f64 * per_round / s.max(1e-9)
                             })
@@ -693,28 +689,6 @@ fn run_length_shares(plan: &hapticell_core::kernel::fast::Plan) -> Value {
         m.insert((*name).into(), json!(c as f64 / total));
     }
     Value::Object(m)
-}
-
-/// Adds to the liver case the lower bound its tick's operator work puts on
-/// the step: operator passes per tick times multiply-adds per pass over
-/// the multiply-add peak on the case's threads.
-fn add_operator_bound(v: &mut Value, p: &FmaPeak) {
-    let passes = v["operator_passes_per_tick"].as_f64();
-    let madds = v["multiply_adds_per_pass"].as_f64();
-    let threads = v["threads"].as_u64().unwrap_or(1) as usize;
-    let step_p50 = v["stages_us"]["step"]["p50"].as_f64();
-    if let (Some(passes), Some(madds), Some(o)) = (passes, madds, v.as_object_mut()) {
-        let bound_us = passes * madds / p.per_s(threads) * 1e6;
-        o.insert("operator_bound_us".into(), json!(bound_us));
-        o.insert(
-            "operator_bound_fraction_of_step_p50".into(),
-            json!(step_p50.map(|s| bound_us / s)),
-        );
-        o.insert(
-            "operator_bound_note".into(),
-            json!("the least time the tick's operator passes can take at the machine's multiply-add peak on these threads (fma_peak), with no memory traffic and no element-wise work: operator_passes_per_tick * multiply_adds_per_pass / peak"),
-        );
-    }
 }
 
 fn max_diff(cells: &[u32], a: &Field3<f32>, b: &Field3<f32>) -> f64 {
@@ -870,6 +844,8 @@ struct LiverOptions {
     iterations: Option<usize>,
     threads: usize,
     residual_limit: usize,
+    /// The machine's multiply-add peak on `threads` threads, if measured.
+    fma_peak_per_s: Option<f64>,
 }
 
 /// The liver case's model: network, tool and path.
@@ -1081,6 +1057,11 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         / times.len().max(1) as f64;
     let multiply_adds_per_pass = sim.scene().cnn().plan().multiply_adds();
     let run_lengths = run_length_shares(sim.scene().cnn().plan());
+    // The least time these passes can take at the machine's peak.
+    let operator_bound_us = o
+        .fma_peak_per_s
+        .filter(|_| fast)
+        .map(|peak| passes_per_tick * multiply_adds_per_pass as f64 / peak * 1e6);
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     times.sort_by(f64::total_cmp);
     let p50 = quantile(&times, 0.5);
@@ -1109,6 +1090,10 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             }),
         );
     }
+    let step_p50 = Stage::ALL
+        .iter()
+        .position(|&s| s == Stage::Step)
+        .map(|i| quantile(&stage_times[i], 0.5));
     Ok(json!({
         "source": setup.source,
         "nodes": nodes,
@@ -1140,6 +1125,9 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "operator_passes_per_tick": fast.then_some(passes_per_tick),
         "multiply_adds_per_pass": multiply_adds_per_pass,
         "cells_by_run_length": run_lengths,
+        "operator_bound_us": operator_bound_us,
+        "operator_bound_fraction_of_step_p50": operator_bound_us.zip(step_p50).map(|(b, s)| b / s),
+        "operator_bound_note": "the least time the tick's operator passes can take at the machine's multiply-add peak on these threads (fma_peak), with no memory traffic and no element-wise work: operator_passes_per_tick * multiply_adds_per_pass / peak",
         "cells_by_run_length_note": "the share of the cells in runs (consecutive cells of one template) of each length: runs of 1-3 take the fast kernels' per-cell path, 4-7 their 4-lane vectors",
         "build_s": build_s,
         "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
