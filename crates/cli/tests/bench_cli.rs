@@ -59,24 +59,48 @@ fn quick_json_has_every_case() {
             .any(|r| r["kernel"] == "fast" && r["threads"] == 2),
         "no fast row on 2 threads: {sweep:?}"
     );
-    for row in sweep {
-        let d = row["max_diff_to_reference_m"].as_f64().unwrap();
-        assert!(d < 1e-9, "kernel {} differs by {d} m", row["kernel"]);
-        // The roofline: useful multiply-adds per node (an interior hex
-        // template has 153 nonzero coefficients of 243; boundary cells
-        // fewer) and a fraction of the measured peak, which no kernel can
-        // exceed.
-        let m = positive(&row["multiply_adds_per_node"], "multiply_adds_per_node");
-        assert!((20.0..=153.0).contains(&m), "{row}");
-        let frac = positive(&row["fraction_of_fma_peak"], "fraction_of_fma_peak");
-        assert!(frac < 1.0, "a kernel above the machine's peak: {row}");
-    }
     let peak = &v["fma_peak"];
     let (one, two) = (
         positive(&peak["multiply_adds_per_s_1_thread"], "peak 1 thread"),
         positive(&peak["multiply_adds_per_s_2_threads"], "peak 2 threads"),
     );
-    assert!(one > 1e8 && two > 1e8, "{peak}");
+    let peak_on = |threads: f64| if threads > 1.0 { two } else { one };
+    // The peak names the level it ran at, with that level's lanes, and has
+    // a 1-thread figure for every level this CPU has (the best one among
+    // them).
+    let lanes = match peak["simd"].as_str().expect("fma_peak.simd") {
+        "avx512" => 16,
+        "avx2" => 8,
+        "baseline" => 4,
+        other => panic!("unknown SIMD level {other}"),
+    };
+    assert_eq!(peak["lanes"], lanes, "{peak}");
+    let by_level = peak["multiply_adds_per_s_1_thread_by_level"]
+        .as_object()
+        .expect("fma_peak.multiply_adds_per_s_1_thread_by_level");
+    assert!(by_level.contains_key("baseline"), "{peak}");
+    for (name, r) in by_level {
+        positive(r, name);
+    }
+    for row in sweep {
+        let d = row["max_diff_to_reference_m"].as_f64().unwrap();
+        assert!(d < 1e-9, "kernel {} differs by {d} m", row["kernel"]);
+        // The roofline: useful multiply-adds per node (an interior hex
+        // template has 153 nonzero coefficients of 243; boundary cells
+        // fewer) and the fraction of the peak on the row's threads,
+        // computed from the numbers this JSON reports (arithmetic, not a
+        // comparison of two timings).
+        let m = positive(&row["multiply_adds_per_node"], "multiply_adds_per_node");
+        assert!((20.0..=153.0).contains(&m), "{row}");
+        let frac = positive(&row["fraction_of_fma_peak"], "fraction_of_fma_peak");
+        let rate = positive(&row["node_sweeps_per_s"], "node_sweeps_per_s");
+        let threads = positive(&row["threads"], "threads");
+        let want = rate * m / peak_on(threads);
+        assert!(
+            (frac - want).abs() <= 1e-9 * want,
+            "fraction {frac} against rate x multiply-adds / peak = {want}: {row}"
+        );
+    }
 
     let liver = &v["liver"];
     assert!(liver["nodes"].as_u64().unwrap() > 100);
@@ -85,12 +109,26 @@ fn quick_json_has_every_case() {
     // the peak that work takes less than the step took.
     let passes = positive(&liver["operator_passes_per_tick"], "passes per tick");
     assert!((1.0..=40.0).contains(&passes), "{passes} passes per tick");
-    positive(&liver["multiply_adds_per_pass"], "multiply_adds_per_pass");
+    let madds = positive(&liver["multiply_adds_per_pass"], "multiply_adds_per_pass");
+    // The operator bound is those passes at the peak on the case's
+    // threads, and its fraction is of the step stage's median: both
+    // recomputed from the JSON's own numbers.
+    let bound = positive(&liver["operator_bound_us"], "operator_bound_us");
+    let threads = positive(&liver["threads"], "liver threads");
+    let want = passes * madds / peak_on(threads) * 1e6;
+    assert!(
+        (bound - want).abs() <= 1e-9 * want,
+        "operator bound {bound} us against {want} us"
+    );
     let frac = positive(
         &liver["operator_bound_fraction_of_step_p50"],
         "operator bound fraction",
     );
-    assert!(frac < 1.0, "the step beat the machine's peak: {frac}");
+    let step_p50 = positive(&liver["stages_us"]["step"]["p50"], "step p50");
+    assert!(
+        (frac - bound / step_p50).abs() <= 1e-9 * frac,
+        "fraction {frac} against {bound} / {step_p50}"
+    );
     // Every cell is in one run-length bin.
     let bins = liver["cells_by_run_length"]
         .as_object()

@@ -35,7 +35,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::fast::Level;
-use super::simd::{Fused, Madd, Split, V};
+#[cfg(not(target_arch = "x86_64"))]
+use super::simd::{Madd, Split, V};
 
 /// Independent vector chains in the loop.
 pub const CHAINS: usize = 12;
@@ -58,10 +59,13 @@ pub fn closed_form(rounds: u64) -> f32 {
     (c * (1.0 - b.powf(rounds as f64)) / (1.0 - b)) as f32
 }
 
+/// The loop at `W` lanes of the portable lane vectors: the baseline level
+/// and targets other than x86-64.
+#[cfg(not(target_arch = "x86_64"))]
 #[inline(always)]
-fn body<const W: usize, M: Madd>(rounds: u64) -> f32 {
-    let b = V::<W>::splat(std::hint::black_box(B));
-    let c = V::<W>::splat(std::hint::black_box(C));
+fn body<const W: usize, M: Madd>(rounds: u64, b: f32, c: f32) -> f32 {
+    let b = V::<W>::splat(b);
+    let c = V::<W>::splat(c);
     let mut x = [V::<W>::zero(); CHAINS];
     for _ in 0..rounds {
         for k in 0..CHAINS {
@@ -74,6 +78,75 @@ fn body<const W: usize, M: Madd>(rounds: u64) -> f32 {
         s += x[k].0[0];
     }
     s / CHAINS as f32
+}
+
+/// The x86-64 loops, written with the vector intrinsics of each level.
+///
+/// Not with the portable lane vectors: at 16 lanes LLVM vectorised the
+/// array of chains across chains, with gathers inside the loop, and the
+/// "peak" came out below the kernels it is meant to bound. With the
+/// intrinsics each level's loop body is [`CHAINS`] register-to-register
+/// multiply-adds (`vfmadd213ps` on zmm or ymm registers; `mulps` and
+/// `addps` at the baseline), with no memory access: check with
+/// `objdump -d` on the `multiply_add_loop` symbols.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::CHAINS;
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) fn avx512(rounds: u64, b: f32, c: f32) -> f32 {
+        let (b, c) = (_mm512_set1_ps(b), _mm512_set1_ps(c));
+        let mut x = [_mm512_setzero_ps(); CHAINS];
+        for _ in 0..rounds {
+            for v in &mut x {
+                *v = _mm512_fmadd_ps(*v, b, c);
+            }
+        }
+        let mut lane0 = [0.0f32; 16];
+        let mut s = 0.0;
+        for v in x {
+            // SAFETY: `lane0` holds 16 f32, the width of the store.
+            unsafe { _mm512_storeu_ps(lane0.as_mut_ptr(), v) };
+            s += lane0[0];
+        }
+        s / CHAINS as f32
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn avx2(rounds: u64, b: f32, c: f32) -> f32 {
+        let (b, c) = (_mm256_set1_ps(b), _mm256_set1_ps(c));
+        let mut x = [_mm256_setzero_ps(); CHAINS];
+        for _ in 0..rounds {
+            for v in &mut x {
+                *v = _mm256_fmadd_ps(*v, b, c);
+            }
+        }
+        let mut s = 0.0;
+        for v in x {
+            s += _mm256_cvtss_f32(v);
+        }
+        s / CHAINS as f32
+    }
+
+    /// SSE2 (every x86-64 CPU): a multiply and an add, as in the fast
+    /// kernels' baseline build.
+    #[target_feature(enable = "sse,sse2")]
+    pub(super) fn baseline(rounds: u64, b: f32, c: f32) -> f32 {
+        let (b, c) = (_mm_set1_ps(b), _mm_set1_ps(c));
+        let mut x = [_mm_setzero_ps(); CHAINS];
+        for _ in 0..rounds {
+            for v in &mut x {
+                *v = _mm_add_ps(_mm_mul_ps(*v, b), c);
+            }
+        }
+        let mut s = 0.0;
+        for v in x {
+            s += _mm_cvtss_f32(v);
+        }
+        s / CHAINS as f32
+    }
 }
 
 /// Runs `rounds` rounds of [`CHAINS`] vector multiply-adds at `level` (the
@@ -89,26 +162,24 @@ pub fn multiply_add_loop(level: Level, rounds: u64) -> f32 {
     } else {
         Level::detect()
     };
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        Level::Avx512 => {
-            #[target_feature(enable = "avx512f,avx2,fma")]
-            fn go(rounds: u64) -> f32 {
-                body::<16, Fused>(rounds)
-            }
+    // Hidden from the optimiser here, outside the `#[target_feature]`
+    // functions, so that inside them they are plain register arguments.
+    let (b, c) = (std::hint::black_box(B), std::hint::black_box(C));
+    #[cfg(target_arch = "x86_64")]
+    {
+        match level {
             // SAFETY: `level` is supported on this CPU (checked above).
-            unsafe { go(rounds) }
-        }
-        #[cfg(target_arch = "x86_64")]
-        Level::Avx2 => {
-            #[target_feature(enable = "avx2,fma")]
-            fn go(rounds: u64) -> f32 {
-                body::<8, Fused>(rounds)
-            }
+            Level::Avx512 => unsafe { x86::avx512(rounds, b, c) },
             // SAFETY: as above.
-            unsafe { go(rounds) }
+            Level::Avx2 => unsafe { x86::avx2(rounds, b, c) },
+            // SAFETY: SSE and SSE2 are part of every x86-64 CPU.
+            Level::Baseline => unsafe { x86::baseline(rounds, b, c) },
         }
-        _ => body::<4, Split>(rounds),
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = level;
+        body::<4, Split>(rounds, b, c)
     }
 }
 
