@@ -7,7 +7,8 @@
 //! displacement through the volume; the tissue's reaction on the held cells
 //! is the force on the tool, which the force pipeline ([`force`]) makes safe
 //! for the device ([`device`]). [`scene::HapticScene`] does one tick of all
-//! of it; [`metrics`] keeps score; [`timing`] times each stage of the tick.
+//! of it; [`two_rate`] splits it into a physics step at its own period
+//! and a haptic tick that renders a contact model; [`metrics`] keeps score; [`timing`] times each stage of the tick.
 //! The model behind the numbers is written up in `docs/force-model.md`.
 //!
 //! Pure computation: no threads or I/O; a tick allocates nothing. The only
@@ -21,6 +22,7 @@ pub mod force;
 pub mod metrics;
 pub mod scene;
 pub mod timing;
+pub mod two_rate;
 
 pub use collision::{SurfaceIndex, spheres_touch};
 pub use contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, Held, HoldMode, Resolution};
@@ -32,3 +34,4 @@ pub use scene::{
     TickOutput,
 };
 pub use timing::{Stage, StageClock, StageTimer, StageTimes};
+pub use two_rate::{ContactModel, ForceRenderer, PhysicsSide, TwoRateScene};

@@ -441,6 +441,11 @@ impl<T: Real> HapticScene<T> {
         self.contacts.held().iter().map(|h| h.node)
     }
 
+    /// Whether the tool holds cell `n`.
+    pub fn is_held(&self, n: NodeId) -> bool {
+        self.contacts.contains(n)
+    }
+
     /// The contact radius `r_c = r_t + r_n` (m).
     pub fn contact_radius_m(&self) -> f64 {
         self.contact_radius_m
@@ -501,6 +506,40 @@ impl<T: Real> HapticScene<T> {
     /// state. For benchmarks of the contact path.
     pub fn tick_without_physics(&mut self, device_position_m: [f64; 3], dt_s: f64) -> TickOutput {
         self.run_tick(device_position_m, dt_s, false)
+    }
+
+    /// The physics half of a tick, for the two-rate haptics
+    /// ([`crate::haptics::two_rate`]): collide, step and react with the
+    /// tool centre `tool_center_m` (m, scene frame) given by the haptic
+    /// side, and no force pipeline. The output's `raw_force_n` is the
+    /// tissue's force on the tool; `force_n` and `stages` stay zero. Faults
+    /// as in [`HapticScene::tick`].
+    pub fn physics_step(&mut self, tool_center_m: [f64; 3], dt_s: f64) -> TickOutput {
+        let mut out = TickOutput::default();
+        if let Some(f) = self.latched {
+            return self.faulted(out, f, dt_s);
+        }
+        let c = tool_center_m;
+        if !(c.iter().all(|x| x.is_finite()) && dt_s.is_finite() && dt_s > 0.0) {
+            return self.faulted(out, Fault::NonFiniteInput, dt_s);
+        }
+        let mut timer = StageTimer::new(self.stage_clock);
+        out.tool_center_m = c;
+        let max_u2 = timer.time(Stage::Collide, || self.collide(c, &mut out));
+        self.plant_injected_fault();
+        out.solve = timer.time(Stage::Step, || self.step(dt_s));
+        if !out.solve.relative_residual.is_finite() {
+            out.stage_times = timer.times();
+            return self.faulted(out, Fault::NonFiniteState, dt_s);
+        }
+        let raw = timer.time(Stage::React, || self.react(c, max_u2, &mut out));
+        out.stage_times = timer.times();
+        let Some(raw) = raw else {
+            return self.faulted(out, Fault::NonFiniteForce, dt_s);
+        };
+        self.last_raw_n = raw;
+        self.in_contact = out.contact;
+        out
     }
 
     /// The tick as its ordered stages, each inside its [`StageTimer`]:

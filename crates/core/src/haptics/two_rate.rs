@@ -1,0 +1,753 @@
+//! Two rates: the network stepped at the physics' own period, the force
+//! rendered every haptic tick from a **contact model**.
+//!
+//! A full implicit step of a large organ does not fit a 1 ms haptic tick.
+//! So the network is stepped by a physics loop at its own period `T`
+//! ([`PhysicsSide::step`]: collide, step, react, as in
+//! [`HapticScene::tick`], with the time step `T`), and after each step it
+//! hands the haptic side a small [`ContactModel`]: everything needed to
+//! compute the tissue's force for any tool position near the one the step
+//! used, until the next model arrives. The haptic side
+//! ([`ForceRenderer::tick`]) evaluates the latest model at the live tool
+//! position every tick and runs the force pipeline; its cost does not
+//! depend on the model's size.
+//!
+//! # The contact model
+//!
+//! With the tool centre `c_k` the step used and `F_k` the tissue's force
+//! on the tool after it, the model is the local linear response
+//!
+//! ```text
+//! F(c) = F_k - S (c - c_k)                       (cells held)
+//! ```
+//!
+//! where `S` (3 x 3, symmetric, positive semi-definite, N/m) is the contact
+//! stiffness as the tool sees it. The tissue is linear (up to the output
+//! saturation), so for a fixed contact set the response is exactly linear
+//! in the tool's displacement; what the model must capture is the rate at
+//! which the force changes while the tool moves, which for Kelvin-Voigt
+//! tissue under a steady motion is the elastic contact stiffness (the
+//! viscous force `C v` is already in `F_k`) plus the stiffening from cells
+//! engaged as the tool goes deeper. `S` is therefore identified from the
+//! physics steps themselves, by a secant update: after each step with a
+//! tool motion `s = c_k - c_(k-1)` and a force change `y = -(F_k -
+//! F_(k-1))`, the symmetric rank-two (Powell-symmetric-Broyden) correction
+//! that makes `S s = y` is applied with the weight `|s|^2 / (|s|^2 + s_0^2)`
+//! (`s_0` = [`SECANT_SCALE_CELLS`] grid spacings: a tool at rest teaches nothing), and
+//! the eigenvalues are clamped to `[0, k_max]` (the device's largest
+//! stiffness), so the model never pushes the hand away harder than a
+//! renderable spring and never pulls it in. A force `F(c)` whose direction
+//! turns against `F_k` is zero: the tool has left the tissue.
+//!
+//! A tool that reaches the tissue between two physics steps is not missed:
+//! the model also carries the deformed positions `q_i` of up to
+//! [`PATCH_CELLS`] surface cells nearest the tool that are not held, and
+//! while no cell is held each of them in contact (`|c - q_i| < r_c`, eq. 19)
+//! pushes with a penalty `k_cell (r_c - |c - q_i|)` along `(c - q_i) /
+//! |c - q_i|`, `k_cell = E h / (1 - nu^2)` (the indentation stiffness of
+//! a punch of one cell on the material), until the next step engages them.
+//!
+//! # No staircase
+//!
+//! A new model changes the force at a given position by what the tissue
+//! did during the step (relaxation, newly engaged cells). The renderer
+//! blends: for [`ForceRenderer::set_blend_ticks`] ticks after a model
+//! arrives the force is `(1 - a) F_old(c) + a F_new(c)`, `a` rising
+//! linearly from `1/n` to 1, so the change is spread over a period.
+//!
+//! # Simulated time
+//!
+//! [`TwoRateScene`] runs both halves in one thread on a fixed schedule:
+//! every `m` ticks a physics step of `m dt` starts from the tool centre of
+//! that tick, and its model reaches the renderer `m` ticks later (a
+//! physics thread whose step takes exactly its period). It is
+//! deterministic, so `simulate` can check the two-rate force against the
+//! single-rate one (`tests/haptics_two_rate.rs`).
+//!
+//! Pure computation: the real-time runtime puts the two halves on two
+//! threads (`hapticell_rt::two_loop`).
+
+// The rotations index rows and columns of several matrices at once.
+#![allow(clippy::needless_range_loop)]
+
+use crate::cnn::{Cnn, NodeId};
+use crate::real::Real;
+
+use super::collision::dist2;
+use super::force::ForcePipeline;
+use super::metrics::SessionMetrics;
+use super::scene::{Fault, HapticScene, TickOutput};
+
+/// Surface cells near the tool that a [`ContactModel`] carries for contact
+/// between physics steps.
+pub const PATCH_CELLS: usize = 32;
+
+/// `s_0` of the secant update's weight, in grid spacings: a tool motion of
+/// this much between two steps updates the stiffness estimate halfway.
+pub const SECANT_SCALE_CELLS: f64 = 0.01;
+
+/// A 3 x 3 matrix (row major).
+pub type Mat3 = [[f64; 3]; 3];
+
+/// What the haptic side needs to compute the tissue's force near the tool
+/// until the next physics step (module docs). Plain data: `Copy`, no
+/// allocation, published through a wait-free buffer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactModel {
+    /// Physics steps done when this model was made (0: no step yet).
+    pub step: u64,
+    /// Simulated time at the end of the step (s).
+    pub time_s: f64,
+    /// The tool centre the step used (m, scene frame).
+    pub tool_m: [f64; 3],
+    /// The tissue's force on the tool after the step (N, scene frame).
+    pub force_n: [f64; 3],
+    /// The contact stiffness `S = -dF/dc` (N/m), symmetric and positive
+    /// semi-definite.
+    pub stiffness_n_per_m: Mat3,
+    /// Cells held by the tool after the step.
+    pub held: u32,
+    /// `r_c`, tool radius plus node radius (m).
+    pub contact_radius_m: f64,
+    /// Penalty stiffness of one patch cell (N/m).
+    pub cell_stiffness_n_per_m: f64,
+    /// Deformed positions of the nearest surface cells not held (m).
+    pub patch_m: [[f64; 3]; PATCH_CELLS],
+    /// How many of `patch_m` are set.
+    pub patch_len: u32,
+    /// Largest displacement of a held cell (m).
+    pub indentation_m: f64,
+    /// Set when the step faulted: the model renders zero.
+    pub fault: Option<Fault>,
+}
+
+impl Default for ContactModel {
+    fn default() -> Self {
+        Self::EMPTY
+    }
+}
+
+impl ContactModel {
+    /// No step yet: no contact, zero force everywhere.
+    pub const EMPTY: Self = Self {
+        step: 0,
+        time_s: 0.0,
+        tool_m: [0.0; 3],
+        force_n: [0.0; 3],
+        stiffness_n_per_m: [[0.0; 3]; 3],
+        held: 0,
+        contact_radius_m: 0.0,
+        cell_stiffness_n_per_m: 0.0,
+        patch_m: [[0.0; 3]; PATCH_CELLS],
+        patch_len: 0,
+        indentation_m: 0.0,
+        fault: None,
+    };
+
+    /// The tissue's force on the tool with its centre at `c` (m, scene
+    /// frame), and whether the tool touches (module docs).
+    ///
+    /// ```
+    /// use hapticell_core::haptics::two_rate::ContactModel;
+    /// let mut m = ContactModel::EMPTY;
+    /// m.held = 4;
+    /// m.tool_m = [0.0, 0.0, 0.01];
+    /// m.force_n = [0.0, 0.0, 0.5];
+    /// m.stiffness_n_per_m[2][2] = 100.0;
+    /// // 1 mm deeper: 0.1 N more; 6 mm higher: the tool has left.
+    /// let (f, touch) = m.force_at([0.0, 0.0, 0.009]);
+    /// assert!(touch && (f[2] - 0.6).abs() < 1e-12);
+    /// assert_eq!(m.force_at([0.0, 0.0, 0.016]), ([0.0; 3], false));
+    /// ```
+    pub fn force_at(&self, c: [f64; 3]) -> ([f64; 3], bool) {
+        if self.fault.is_some() {
+            return ([0.0; 3], false);
+        }
+        if self.held > 0 {
+            let d = sub(c, self.tool_m);
+            let s = mat_vec(&self.stiffness_n_per_m, d);
+            let f = sub(self.force_n, s);
+            if dot(f, self.force_n) <= 0.0 || !f.iter().all(|x| x.is_finite()) {
+                return ([0.0; 3], false);
+            }
+            return (f, true);
+        }
+        let (r_c, k) = (self.contact_radius_m, self.cell_stiffness_n_per_m);
+        let mut f = [0.0; 3];
+        let mut touch = false;
+        for q in &self.patch_m[..self.patch_len as usize] {
+            let d2 = dist2(c, *q);
+            if d2 < r_c * r_c {
+                let d = d2.sqrt();
+                if d > 1e-12 * r_c {
+                    let push = k * (r_c - d) / d;
+                    for a in 0..3 {
+                        f[a] += push * (c[a] - q[a]);
+                    }
+                    touch = true;
+                }
+            }
+        }
+        if !f.iter().all(|x| x.is_finite()) {
+            return ([0.0; 3], false);
+        }
+        (f, touch)
+    }
+}
+
+/// The physics half: a [`HapticScene`] stepped at the physics period, and
+/// the contact model made after each step (module docs).
+#[derive(Debug, Clone)]
+pub struct PhysicsSide<T: Real> {
+    scene: HapticScene<T>,
+    stiffness: Mat3,
+    last: Option<([f64; 3], [f64; 3])>,
+    steps: u64,
+    time_s: f64,
+    cell_stiffness_n_per_m: f64,
+    max_stiffness_n_per_m: f64,
+    secant_scale_m: f64,
+}
+
+impl<T: Real> PhysicsSide<T> {
+    /// The physics of `scene`.
+    pub fn new(scene: HapticScene<T>) -> Self {
+        let grid = scene.cnn().grid();
+        let h = grid.spacing_m();
+        // The softest material sets the first-touch penalty: the patch
+        // must not be stiffer than any tissue it stands for.
+        let cell_k = grid
+            .materials()
+            .iter()
+            .map(|m| {
+                let nu = m.poisson();
+                m.young() * h / (1.0 - nu * nu)
+            })
+            .filter(|k| k.is_finite() && *k > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let max_k = scene.config().device.max_stiffness_n_per_m;
+        let cell_k = if cell_k.is_finite() {
+            cell_k.min(max_k)
+        } else {
+            0.0
+        };
+        Self {
+            stiffness: [[0.0; 3]; 3],
+            last: None,
+            steps: 0,
+            time_s: 0.0,
+            cell_stiffness_n_per_m: cell_k,
+            max_stiffness_n_per_m: max_k,
+            secant_scale_m: SECANT_SCALE_CELLS * h,
+            scene,
+        }
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &HapticScene<T> {
+        &self.scene
+    }
+
+    /// The scene, to change loads or state between steps.
+    pub fn scene_mut(&mut self) -> &mut HapticScene<T> {
+        &mut self.scene
+    }
+
+    /// The network.
+    pub fn cnn(&self) -> &Cnn<T> {
+        self.scene.cnn()
+    }
+
+    /// Physics steps done.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Back to rest (the scene's reset) with a fresh stiffness estimate.
+    pub fn reset(&mut self) {
+        self.scene.reset();
+        self.stiffness = [[0.0; 3]; 3];
+        self.last = None;
+    }
+
+    /// One physics step of `dt_s` with the tool centre at `tool_center_m`
+    /// (m, scene frame): the scene's collide, step and react, then the
+    /// contact model. `out` receives the step's [`TickOutput`] (solve
+    /// report, contacts, stage times). Allocates nothing.
+    pub fn step(
+        &mut self,
+        tool_center_m: [f64; 3],
+        dt_s: f64,
+        out: &mut TickOutput,
+    ) -> ContactModel {
+        *out = self.scene.physics_step(tool_center_m, dt_s);
+        self.steps += 1;
+        self.time_s += dt_s;
+        let mut m = ContactModel {
+            step: self.steps,
+            time_s: self.time_s,
+            tool_m: tool_center_m,
+            contact_radius_m: self.scene.contact_radius_m(),
+            cell_stiffness_n_per_m: self.cell_stiffness_n_per_m,
+            ..ContactModel::EMPTY
+        };
+        if let Some(f) = out.fault {
+            self.stiffness = [[0.0; 3]; 3];
+            self.last = None;
+            m.fault = Some(f);
+            return m;
+        }
+        let f = out.raw_force_n;
+        m.force_n = f;
+        m.held = out.contacts as u32;
+        m.indentation_m = out.indentation_m;
+        if out.contacts > 0 {
+            self.update_stiffness(tool_center_m, f, out.contacts);
+        } else {
+            self.stiffness = [[0.0; 3]; 3];
+            self.last = None;
+        }
+        m.stiffness_n_per_m = self.stiffness;
+        self.fill_patch(tool_center_m, &mut m);
+        m
+    }
+
+    /// The secant update of `S` (module docs).
+    fn update_stiffness(&mut self, c: [f64; 3], f: [f64; 3], held: usize) {
+        match self.last {
+            None => {
+                // First step in contact: each held cell as one penalty
+                // cell along the force's direction, until the secant
+                // knows better.
+                let len = norm(f);
+                if len > 0.0 {
+                    let n = f.map(|x| x / len);
+                    let k =
+                        (self.cell_stiffness_n_per_m * held as f64).min(self.max_stiffness_n_per_m);
+                    self.stiffness =
+                        std::array::from_fn(|i| std::array::from_fn(|j| k * n[i] * n[j]));
+                }
+            }
+            Some((c0, f0)) => {
+                let s = sub(c, c0);
+                let y = sub(f0, f);
+                let ss = dot(s, s);
+                if ss > 0.0 {
+                    let r = sub(y, mat_vec(&self.stiffness, s));
+                    let rs = dot(r, s);
+                    let w = ss / (ss + self.secant_scale_m * self.secant_scale_m);
+                    let mut k = self.stiffness;
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            k[i][j] += w
+                                * ((r[i] * s[j] + s[i] * r[j]) / ss - rs * s[i] * s[j] / (ss * ss));
+                        }
+                    }
+                    self.stiffness = clamp_eigenvalues(k, 0.0, self.max_stiffness_n_per_m);
+                }
+            }
+        }
+        self.last = Some((c, f));
+    }
+
+    /// The nearest surface cells to `c` not held, into `m.patch_m`.
+    fn fill_patch(&self, c: [f64; 3], m: &mut ContactModel) {
+        let r_c = m.contact_radius_m;
+        // Cells the tool can reach before the next model: within a
+        // contact radius and two cells.
+        let reach = r_c + 2.0 * self.scene.cnn().grid().spacing_m();
+        let (min, max) = (c.map(|x| x - reach), c.map(|x| x + reach));
+        let mut dist = [f64::INFINITY; PATCH_CELLS];
+        let mut len = 0usize;
+        let cnn = self.scene.cnn();
+        let held = |n: NodeId| self.scene.is_held(n);
+        self.scene.surface_index().query(min, max, |n, rest| {
+            if held(n) {
+                return;
+            }
+            let u = cnn.displacement(n);
+            let q = [rest[0] + u[0], rest[1] + u[1], rest[2] + u[2]];
+            let d = dist2(c, q);
+            if d.is_nan() || d > reach * reach {
+                return;
+            }
+            // Insertion into the sorted list of the nearest.
+            if len < PATCH_CELLS {
+                len += 1;
+            } else if d >= dist[PATCH_CELLS - 1] {
+                return;
+            }
+            let mut i = len - 1;
+            while i > 0 && dist[i - 1] > d {
+                dist[i] = dist[i - 1];
+                m.patch_m[i] = m.patch_m[i - 1];
+                i -= 1;
+            }
+            dist[i] = d;
+            m.patch_m[i] = q;
+        });
+        m.patch_len = len as u32;
+    }
+}
+
+/// The haptic half: the latest contact models, evaluated at the tool every
+/// tick, blended, through the force pipeline (module docs).
+#[derive(Debug, Clone)]
+pub struct ForceRenderer {
+    pipeline: ForcePipeline,
+    metrics: SessionMetrics,
+    current: ContactModel,
+    previous: ContactModel,
+    since_new_ticks: u64,
+    blend_ticks: u32,
+    last_raw_n: [f64; 3],
+    last_tool_m: [f64; 3],
+    in_contact: bool,
+}
+
+impl ForceRenderer {
+    /// A renderer with the pipeline and metrics of `scene`'s configuration.
+    pub fn for_scene<T: Real>(scene: &HapticScene<T>) -> Self {
+        let cfg = scene.config();
+        Self {
+            pipeline: ForcePipeline::new(cfg.pipeline, cfg.device),
+            metrics: SessionMetrics::new(cfg.safe_force_n),
+            current: ContactModel::EMPTY,
+            previous: ContactModel::EMPTY,
+            since_new_ticks: 0,
+            blend_ticks: 1,
+            last_raw_n: [0.0; 3],
+            last_tool_m: [f64::NAN; 3],
+            in_contact: false,
+        }
+    }
+
+    /// Ticks over which a new model is blended in (at least 1: no blend).
+    pub fn set_blend_ticks(&mut self, ticks: u32) {
+        self.blend_ticks = ticks.max(1);
+    }
+
+    /// The session metrics of the rendered force.
+    pub fn metrics(&self) -> &SessionMetrics {
+        &self.metrics
+    }
+
+    /// The model in use.
+    pub fn model(&self) -> &ContactModel {
+        &self.current
+    }
+
+    /// Ticks since the model in use arrived.
+    pub fn model_age_ticks(&self) -> u64 {
+        self.since_new_ticks
+    }
+
+    /// The tool centre of the last tick (m, scene frame; NaN before the
+    /// first): what the physics steps with.
+    pub fn tool_center_m(&self) -> [f64; 3] {
+        self.last_tool_m
+    }
+
+    /// Takes `model` if it is newer than the one in use (by its step).
+    pub fn set_model(&mut self, model: &ContactModel) {
+        if model.step != self.current.step {
+            self.previous = self.current;
+            self.current = *model;
+            self.since_new_ticks = 0;
+        }
+    }
+
+    /// Zero force, no models, a fresh ramp-in (a reset of the session).
+    pub fn reset(&mut self) {
+        self.pipeline.reset();
+        self.current = ContactModel::EMPTY;
+        self.previous = ContactModel::EMPTY;
+        self.since_new_ticks = 0;
+        self.last_raw_n = [0.0; 3];
+        self.in_contact = false;
+    }
+
+    /// Stage 1, read: the device position in the scene and the tool
+    /// centre (the proxy when coupled); remembered for the physics.
+    pub fn read(&mut self, device_m: [f64; 3], dt_s: f64) -> ([f64; 3], [f64; 3]) {
+        let device_scene = self.pipeline.to_scene(device_m);
+        let c = self
+            .pipeline
+            .tool_center(device_scene, self.last_raw_n, self.in_contact, dt_s);
+        self.last_tool_m = c;
+        (device_scene, c)
+    }
+
+    /// One haptic tick after [`ForceRenderer::read`]: the blended model at
+    /// `c` through the force pipeline. Allocates nothing; its cost does not
+    /// depend on the model's size.
+    pub fn render(&mut self, device_scene: [f64; 3], c: [f64; 3], dt_s: f64) -> TickOutput {
+        let mut out = TickOutput {
+            tool_center_m: c,
+            ..TickOutput::default()
+        };
+        let (f_new, touch_new) = self.current.force_at(c);
+        let n = u64::from(self.blend_ticks);
+        let a = ((self.since_new_ticks + 1).min(n) as f64) / n as f64;
+        let (raw, touch) = if a < 1.0 {
+            let (f_old, touch_old) = self.previous.force_at(c);
+            (
+                std::array::from_fn(|i| (1.0 - a) * f_old[i] + a * f_new[i]),
+                touch_old || touch_new,
+            )
+        } else {
+            (f_new, touch_new)
+        };
+        self.since_new_ticks = self.since_new_ticks.saturating_add(1);
+        out.fault = self.current.fault;
+        out.raw_force_n = raw;
+        out.contact = touch && out.fault.is_none();
+        out.contacts = self.current.held as usize;
+        out.indentation_m = self.current.indentation_m;
+        if out.fault.is_some() {
+            self.pipeline.zero();
+            self.last_raw_n = [0.0; 3];
+            self.in_contact = false;
+            self.metrics
+                .record([0.0; 3], [0.0; 3], false, 0.0, true, dt_s);
+            return out;
+        }
+        out.stages = self
+            .pipeline
+            .render(raw, c, device_scene, out.contact, dt_s);
+        out.force_n = out.stages.output_n;
+        self.last_raw_n = raw;
+        self.in_contact = out.contact;
+        self.metrics.record(
+            out.force_n,
+            raw,
+            out.contact,
+            out.indentation_m,
+            false,
+            dt_s,
+        );
+        out
+    }
+
+    /// [`ForceRenderer::read`] then [`ForceRenderer::render`].
+    pub fn tick(&mut self, device_m: [f64; 3], dt_s: f64) -> TickOutput {
+        if !(device_m.iter().all(|x| x.is_finite()) && dt_s.is_finite() && dt_s > 0.0) {
+            self.pipeline.zero();
+            self.metrics
+                .record([0.0; 3], [0.0; 3], false, 0.0, true, dt_s.max(0.0));
+            return TickOutput {
+                fault: Some(Fault::NonFiniteInput),
+                ..TickOutput::default()
+            };
+        }
+        let (device_scene, c) = self.read(device_m, dt_s);
+        self.render(device_scene, c, dt_s)
+    }
+}
+
+/// Both halves in one thread on a fixed schedule, in simulated time
+/// (module docs, "Simulated time"): deterministic.
+#[derive(Debug, Clone)]
+pub struct TwoRateScene<T: Real> {
+    physics: PhysicsSide<T>,
+    renderer: ForceRenderer,
+    period_ticks: u32,
+    ticks: u64,
+    pending: Option<ContactModel>,
+    last_step: TickOutput,
+}
+
+impl<T: Real> TwoRateScene<T> {
+    /// `scene` stepped every `period_ticks` haptic ticks (at least 1), the
+    /// force rendered every tick, new models blended over a period.
+    pub fn new(scene: HapticScene<T>, period_ticks: u32) -> Self {
+        let period_ticks = period_ticks.max(1);
+        let mut renderer = ForceRenderer::for_scene(&scene);
+        renderer.set_blend_ticks(period_ticks);
+        Self {
+            physics: PhysicsSide::new(scene),
+            renderer,
+            period_ticks,
+            ticks: 0,
+            pending: None,
+            last_step: TickOutput::default(),
+        }
+    }
+
+    /// The physics half.
+    pub fn physics(&self) -> &PhysicsSide<T> {
+        &self.physics
+    }
+
+    /// The physics half, mutably.
+    pub fn physics_mut(&mut self) -> &mut PhysicsSide<T> {
+        &mut self.physics
+    }
+
+    /// The haptic half.
+    pub fn renderer(&self) -> &ForceRenderer {
+        &self.renderer
+    }
+
+    /// Ticks over which a new model is blended in (default: a period).
+    pub fn set_blend_ticks(&mut self, ticks: u32) {
+        self.renderer.set_blend_ticks(ticks);
+    }
+
+    /// Haptic ticks per physics step.
+    pub fn period_ticks(&self) -> u32 {
+        self.period_ticks
+    }
+
+    /// The output of the last physics step (its solve report and stages).
+    pub fn last_step(&self) -> &TickOutput {
+        &self.last_step
+    }
+
+    /// One haptic tick with the device at `device_m` (m, device frame).
+    /// On every `period_ticks`-th tick the model of the step started a
+    /// period ago is handed over and a new step of `period_ticks * dt_s`
+    /// starts from this tick's tool centre. The output's `solve` is that
+    /// step's report on those ticks, the default otherwise.
+    pub fn tick(&mut self, device_m: [f64; 3], dt_s: f64) -> TickOutput {
+        if !(device_m.iter().all(|x| x.is_finite()) && dt_s.is_finite() && dt_s > 0.0) {
+            return self.renderer.tick(device_m, dt_s);
+        }
+        let (device_scene, c) = self.renderer.read(device_m, dt_s);
+        let starts = self.ticks.is_multiple_of(u64::from(self.period_ticks));
+        self.ticks += 1;
+        let mut solve = Default::default();
+        if starts {
+            if let Some(m) = self.pending.take() {
+                self.renderer.set_model(&m);
+            }
+            let period = f64::from(self.period_ticks) * dt_s;
+            let m = self.physics.step(c, period, &mut self.last_step);
+            solve = self.last_step.solve;
+            self.pending = Some(m);
+        }
+        let mut out = self.renderer.render(device_scene, c, dt_s);
+        out.solve = solve;
+        out
+    }
+
+    /// Back to rest: both halves.
+    pub fn reset(&mut self) {
+        self.physics.reset();
+        self.renderer.reset();
+        self.pending = None;
+        self.ticks = 0;
+    }
+}
+
+/// `k` with its eigenvalues clamped to `[lo, hi]` (symmetrised first),
+/// by cyclic Jacobi rotations.
+pub fn clamp_eigenvalues(k: Mat3, lo: f64, hi: f64) -> Mat3 {
+    let mut a: Mat3 = std::array::from_fn(|i| std::array::from_fn(|j| 0.5 * (k[i][j] + k[j][i])));
+    if !a.iter().flatten().all(|x| x.is_finite()) {
+        return [[0.0; 3]; 3];
+    }
+    let mut v: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for _ in 0..32 {
+        let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+        let scale = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
+        if off <= 1e-30 * scale.max(1e-300) {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if a[p][q] == 0.0 {
+                continue;
+            }
+            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            // A <- J^T A J, V <- V J for the rotation J in the (p, q) plane.
+            for r in 0..3 {
+                let (arp, arq) = (a[r][p], a[r][q]);
+                a[r][p] = c * arp - s * arq;
+                a[r][q] = s * arp + c * arq;
+            }
+            for r in 0..3 {
+                let (apr, aqr) = (a[p][r], a[q][r]);
+                a[p][r] = c * apr - s * aqr;
+                a[q][r] = s * apr + c * aqr;
+            }
+            for r in 0..3 {
+                let (vrp, vrq) = (v[r][p], v[r][q]);
+                v[r][p] = c * vrp - s * vrq;
+                v[r][q] = s * vrp + c * vrq;
+            }
+        }
+    }
+    let e = [0, 1, 2].map(|i| a[i][i].clamp(lo, hi));
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|m| v[i][m] * e[m] * v[j][m]).sum()))
+}
+
+#[inline]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+#[inline]
+fn mat_vec(m: &Mat3, v: [f64; 3]) -> [f64; 3] {
+    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eigenvalue_clamp_keeps_a_valid_matrix_and_clips_the_rest() {
+        // Eigenvalues 3, 1 and -2 in a rotated frame.
+        let k = [[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, -2.0]];
+        let c = clamp_eigenvalues(k, 0.0, 10.0);
+        // -2 is clipped to 0; 3 and 1 stay: [[2, 1, 0], [1, 2, 0], [0, 0, 0]].
+        let want = [[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0]];
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((c[i][j] - want[i][j]).abs() < 1e-12, "{c:?}");
+            }
+        }
+        let c = clamp_eigenvalues(k, 0.0, 2.0);
+        // 3 clipped to 2: eigenvalues 2 and 1 on (1, 1) and (1, -1).
+        assert!(
+            (c[0][0] - 1.5).abs() < 1e-12 && (c[0][1] - 0.5).abs() < 1e-12,
+            "{c:?}"
+        );
+        assert_eq!(
+            clamp_eigenvalues([[f64::NAN; 3]; 3], 0.0, 1.0),
+            [[0.0; 3]; 3]
+        );
+    }
+
+    #[test]
+    fn a_model_never_pulls_and_the_patch_pushes_out() {
+        let mut m = ContactModel::EMPTY;
+        m.contact_radius_m = 0.01;
+        m.cell_stiffness_n_per_m = 50.0;
+        m.patch_m[0] = [0.0, 0.0, 0.0];
+        m.patch_len = 1;
+        // 2 mm into one patch cell from above: 50 N/m x 2 mm upward.
+        let (f, touch) = m.force_at([0.0, 0.0, 0.008]);
+        assert!(
+            touch && f[0] == 0.0 && f[1] == 0.0 && (f[2] - 0.1).abs() < 1e-12,
+            "{f:?}"
+        );
+        assert_eq!(m.force_at([0.0, 0.0, 0.011]), ([0.0; 3], false));
+        m.fault = Some(Fault::NonFiniteState);
+        assert_eq!(m.force_at([0.0, 0.0, 0.008]), ([0.0; 3], false));
+    }
+}
