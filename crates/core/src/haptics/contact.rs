@@ -329,8 +329,16 @@ impl ContactSet {
                 out.released += 1;
                 continue;
             }
+            // Blend-in: during the minimum hold a cell's reaction is the
+            // kick of its engagement as much as the tissue's, so it enters
+            // the force in equal steps over the hold instead of at once.
+            let w = if age + 1 < self.min_hold_ticks {
+                f64::from(age + 1) / f64::from(self.min_hold_ticks)
+            } else {
+                1.0
+            };
             for (f, ra) in out.force_n.iter_mut().zip(r) {
-                *f -= ra;
+                *f -= w * ra;
             }
             let um = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
             if um > out.indentation_m || um.is_nan() {

@@ -33,17 +33,23 @@
 //! tool motion `s = c_k - c_(k-1)` and a force change `y = -(F_k -
 //! F_(k-1))`, the symmetric rank-two (Powell-symmetric-Broyden) correction
 //! that makes `S s = y` is applied with the weight `|s|^2 / (|s|^2 + s_0^2)`
-//! (`s_0` = [`SECANT_SCALE_CELLS`] grid spacings: a tool at rest teaches nothing), and
-//! the eigenvalues are clamped to `[0, k_max]` (the device's largest
-//! stiffness), so the model never pushes the hand away harder than a
-//! renderable spring and never pulls it in. A force `F(c)` whose direction
+//! (`s_0` = [`SECANT_SCALE_CELLS`] grid spacings: a tool at rest teaches
+//! nothing), and the eigenvalues are clamped to `[0, k_max]`, `k_max` the
+//! smaller of the device's largest stiffness and `n k_cell` for `n` held
+//! cells (`k_cell` below: a contact of many cells is softer than the sum
+//! of their punch stiffnesses) and [`HERTZ_MARGIN`] `|F_k| / d` for the
+//! indentation `d` (a Hertzian contact has `dF/dd = 3 F / 2 d`), so the
+//! model never pushes the hand away harder than a renderable spring or
+//! than the contact's own force explains, and never pulls it in. The last
+//! bound also keeps the errors of a solve that stopped short of its
+//! tolerance out of the stiffness. A force `F(c)` whose direction
 //! turns against `F_k` is zero: the tool has left the tissue.
 //!
 //! A tool that reaches the tissue between two physics steps is not missed:
 //! the model also carries the deformed positions `q_i` of up to
 //! [`PATCH_CELLS`] surface cells nearest the tool that are not held, and
-//! while no cell is held each of them in contact (`|c - q_i| < r_c`, eq. 19)
-//! pushes with a penalty `k_cell (r_c - |c - q_i|)` along `(c - q_i) /
+//! each of them in contact (`|c - q_i| < r_c`, eq. 19) pushes with a
+//! penalty `k_cell (r_c - |c - q_i|)` along `(c - q_i) /
 //! |c - q_i|`, `k_cell = E h / (1 - nu^2)` (the indentation stiffness of
 //! a punch of one cell on the material), until the next step engages them.
 //!
@@ -85,6 +91,11 @@ pub const PATCH_CELLS: usize = 32;
 /// `s_0` of the secant update's weight, in grid spacings: a tool motion of
 /// this much between two steps updates the stiffness estimate halfway.
 pub const SECANT_SCALE_CELLS: f64 = 0.01;
+
+/// The contact stiffness is at most this many times force over
+/// indentation: twice the `3/2` of a Hertzian contact (`F ~ d^(3/2)`, so
+/// `dF/dd = 3 F / 2 d`), and above a flat punch's `1`.
+pub const HERTZ_MARGIN: f64 = 3.0;
 
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
@@ -163,18 +174,17 @@ impl ContactModel {
         if self.fault.is_some() {
             return ([0.0; 3], false);
         }
+        let (mut f, mut touch) = ([0.0; 3], false);
         if self.held > 0 {
             let d = sub(c, self.tool_m);
             let s = mat_vec(&self.stiffness_n_per_m, d);
-            let f = sub(self.force_n, s);
-            if dot(f, self.force_n) <= 0.0 || !f.iter().all(|x| x.is_finite()) {
-                return ([0.0; 3], false);
+            let held = sub(self.force_n, s);
+            if dot(held, self.force_n) > 0.0 {
+                (f, touch) = (held, true);
             }
-            return (f, true);
         }
+        // Surface cells the tool reached since the step (not held by it).
         let (r_c, k) = (self.contact_radius_m, self.cell_stiffness_n_per_m);
-        let mut f = [0.0; 3];
-        let mut touch = false;
         for q in &self.patch_m[..self.patch_len as usize] {
             let d2 = dist2(c, *q);
             if d2 < r_c * r_c {
@@ -302,7 +312,7 @@ impl<T: Real> PhysicsSide<T> {
         m.held = out.contacts as u32;
         m.indentation_m = out.indentation_m;
         if out.contacts > 0 {
-            self.update_stiffness(tool_center_m, f, out.contacts);
+            self.update_stiffness(tool_center_m, f, out.contacts, out.indentation_m);
         } else {
             self.stiffness = [[0.0; 3]; 3];
             self.last = None;
@@ -312,8 +322,21 @@ impl<T: Real> PhysicsSide<T> {
         m
     }
 
+    /// The largest eigenvalue `S` may have with force `f` (N), `held`
+    /// cells and indentation `d` (m): the device's stiffness, `held k_cell`
+    /// and [`HERTZ_MARGIN`] `|f| / d` (module docs).
+    fn stiffness_cap(&self, f: [f64; 3], held: usize, d: f64) -> f64 {
+        let mut cap = (self.cell_stiffness_n_per_m * held as f64).min(self.max_stiffness_n_per_m);
+        let h = self.scene.cnn().grid().spacing_m();
+        // Below a hundredth of a cell the indentation says nothing.
+        if d > 0.01 * h {
+            cap = cap.min(HERTZ_MARGIN * norm(f) / d);
+        }
+        cap
+    }
+
     /// The secant update of `S` (module docs).
-    fn update_stiffness(&mut self, c: [f64; 3], f: [f64; 3], held: usize) {
+    fn update_stiffness(&mut self, c: [f64; 3], f: [f64; 3], held: usize, indentation_m: f64) {
         match self.last {
             None => {
                 // First step in contact: each held cell as one penalty
@@ -322,8 +345,7 @@ impl<T: Real> PhysicsSide<T> {
                 let len = norm(f);
                 if len > 0.0 {
                     let n = f.map(|x| x / len);
-                    let k =
-                        (self.cell_stiffness_n_per_m * held as f64).min(self.max_stiffness_n_per_m);
+                    let k = self.stiffness_cap(f, held, indentation_m);
                     self.stiffness =
                         std::array::from_fn(|i| std::array::from_fn(|j| k * n[i] * n[j]));
                 }
@@ -343,7 +365,8 @@ impl<T: Real> PhysicsSide<T> {
                                 * ((r[i] * s[j] + s[i] * r[j]) / ss - rs * s[i] * s[j] / (ss * ss));
                         }
                     }
-                    self.stiffness = clamp_eigenvalues(k, 0.0, self.max_stiffness_n_per_m);
+                    let cap = self.stiffness_cap(f, held, indentation_m);
+                    self.stiffness = clamp_eigenvalues(k, 0.0, cap);
                 }
             }
         }
