@@ -33,6 +33,7 @@ pub mod scene;
 pub mod sim;
 pub mod stats;
 pub mod triple;
+pub mod two_loop;
 pub mod workers;
 
 pub use runtime::{Control, RtError, RunConfig, RunReport, Running, start};

@@ -340,7 +340,7 @@ struct HapticResult {
 
 struct WriterResult {
     events: Vec<Event>,
-    counts: [u64; 5],
+    counts: [u64; EventKind::ALL.len()],
     recorded: u64,
 }
 
@@ -770,7 +770,7 @@ fn writer_loop(
     mut rec: Option<RecordWriter>,
 ) -> Result<WriterResult, RtError> {
     let mut events = Vec::new();
-    let mut counts = [0u64; 5];
+    let mut counts = [0u64; EventKind::ALL.len()];
     let mut first_err: Option<RtError> = None;
     loop {
         let mut any = false;

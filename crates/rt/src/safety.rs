@@ -11,6 +11,7 @@
 //! | the device is silent for longer than `silent_timeout_s` | the loop (age of the last fresh sample) | ramps to zero in `ramp_out_s` | ramps back in when data comes again |
 //! | `overrun_limit` consecutive ticks whose own CPU time exceeded the period | the loop | ramps to zero in `ramp_out_s`, latched | [`crate::runtime::Control::reset`] |
 //! | the simulation returns a non-finite force or reports a fault | this stage | zero at once (that tick) | the simulation is reset at once and the force ramps back in |
+//! | the simulation reports its force as stalled (the two-loop haptics' physics delivered no new contact model within its timeout) | the simulation | ramps to zero in `ramp_out_s` | ramps back in when fresh models come again |
 //!
 //! The force always starts at zero and ramps in over `ramp_in_s`, and is
 //! capped at the device's maximum force.
@@ -80,16 +81,22 @@ pub enum EventKind {
     NonFinite,
     /// A reset was requested and done.
     Reset,
+    /// The simulation's physics stopped delivering (force ramping out).
+    PhysicsStalled,
+    /// The physics delivers again (force ramping in).
+    PhysicsBack,
 }
 
 impl EventKind {
     /// All kinds, in bit order.
-    pub const ALL: [EventKind; 5] = [
+    pub const ALL: [EventKind; 7] = [
         EventKind::DeviceSilent,
         EventKind::DeviceBack,
         EventKind::Overrun,
         EventKind::NonFinite,
         EventKind::Reset,
+        EventKind::PhysicsStalled,
+        EventKind::PhysicsBack,
     ];
     /// Its bit in [`TickOutcome::events`].
     pub fn bit(self) -> u32 {
@@ -103,6 +110,8 @@ impl EventKind {
             EventKind::Overrun => "overrun",
             EventKind::NonFinite => "non_finite",
             EventKind::Reset => "reset",
+            EventKind::PhysicsStalled => "physics_stalled",
+            EventKind::PhysicsBack => "physics_back",
         }
     }
     /// A sentence for reports.
@@ -113,6 +122,10 @@ impl EventKind {
             EventKind::Overrun => "consecutive compute overruns: force ramped to zero until reset",
             EventKind::NonFinite => "non-finite or runaway physics: force zeroed, model reset",
             EventKind::Reset => "reset: model at rest, force ramping in",
+            EventKind::PhysicsStalled => {
+                "physics stalled (no new contact model in time): force ramped to zero"
+            }
+            EventKind::PhysicsBack => "physics delivering again: force ramping in",
         }
     }
 }
@@ -145,6 +158,7 @@ pub struct TickLogic {
     gain: f64,
     tripped: bool,
     silent: bool,
+    stalled: bool,
 }
 
 impl TickLogic {
@@ -157,6 +171,7 @@ impl TickLogic {
             gain: 0.0,
             tripped: false,
             silent: false,
+            stalled: false,
         }
     }
 
@@ -219,7 +234,15 @@ impl TickLogic {
                 events: events | EventKind::NonFinite.bit(),
             };
         }
-        if silent || self.tripped {
+        if out.stalled != self.stalled {
+            self.stalled = out.stalled;
+            events |= if out.stalled {
+                EventKind::PhysicsStalled.bit()
+            } else {
+                EventKind::PhysicsBack.bit()
+            };
+        }
+        if silent || self.stalled || self.tripped {
             self.gain = (self.gain - self.dt_s / self.cfg.ramp_out_s).max(0.0);
         } else {
             self.gain = (self.gain + self.dt_s / self.cfg.ramp_in_s).min(1.0);

@@ -145,6 +145,7 @@ impl<T: Real> Simulation for SceneSim<T> {
             contact: o.contact,
             tool_m: o.tool_center_m,
             fault: o.fault.is_some() || (self.runaway_check && o.solve.saturated > 0),
+            stalled: false,
         }
     }
 

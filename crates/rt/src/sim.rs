@@ -6,6 +6,8 @@
 use hapticell_core::haptics::timing::StageTimes;
 
 use crate::device::DeviceInput;
+use crate::stats::Percentiles;
+use crate::two_loop::PhysicsReport;
 
 /// What one step of the simulation produced.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -19,6 +21,11 @@ pub struct SimOutput {
     /// Set when the simulation detected a fault of its own (e.g. a
     /// non-finite state); the runtime then zeroes the force and resets it.
     pub fault: bool,
+    /// Set when the force is computed from data older than the
+    /// simulation's own timeout (a stalled physics thread of the two-loop
+    /// haptics): the safety stage ramps the force to zero, as for a silent
+    /// device, until fresh data comes again.
+    pub stalled: bool,
 }
 
 /// A simulation the haptic thread can step. `tick` runs inside the haptic
@@ -52,6 +59,17 @@ pub trait Simulation: Send {
     /// not. Called by the haptic thread after every tick: must not
     /// allocate.
     fn stage_times(&self) -> Option<StageTimes> {
+        None
+    }
+    /// For a simulation with a physics loop of its own (the two-loop
+    /// haptics): stops it and returns its report. `None` (the default)
+    /// for a simulation stepped inside the tick.
+    fn physics_report(&mut self) -> Option<PhysicsReport> {
+        None
+    }
+    /// The age of the data each tick's force was computed from, in ticks
+    /// (p50, p99, max), for a simulation with a physics loop of its own.
+    fn model_age_ticks(&self) -> Option<Percentiles> {
         None
     }
 }
@@ -115,6 +133,7 @@ impl Simulation for SpringWall {
             contact: depth > 0.0,
             tool_m: input.position_m,
             fault: false,
+            stalled: false,
         }
     }
     fn reset(&mut self) {

@@ -200,6 +200,26 @@ fn steady_state_ticks_allocate_nothing() {
     mover.join().unwrap();
     assert_eq!((bytes, count), (0, 0), "virtual run allocated");
 
+    // The two loops: the haptic tick renders the physics thread's contact
+    // models (and copies its displacement field) without allocating while
+    // the physics steps a pressed block beside it.
+    let (sim, top) = two_loop_block();
+    let path = format!(
+        "0,{x},{y},{z0}\n0.4,{x},{y},{z1}\n0.8,{x},{y},{z0}\n",
+        x = top[0],
+        y = top[1],
+        z0 = top[2] + 0.002,
+        z1 = top[2] - 0.004
+    );
+    let dev = ScriptedDevice::new(
+        Trajectory::parse(&path).unwrap(),
+        DeviceSpec::falcon(),
+        "press",
+    );
+    let (bytes, count, ticks) = run_counted(Box::new(sim), Box::new(dev), "two-loop", None);
+    assert_eq!(ticks, 800);
+    assert_eq!((bytes, count), (0, 0), "two-loop run allocated");
+
     // Negative control: a simulation that allocates once in steady state
     // is caught.
     struct Leaky(SpringWall, u64);
@@ -229,4 +249,29 @@ fn steady_state_ticks_allocate_nothing() {
         (64, 1),
         "the allocation in tick 500 is seen"
     );
+}
+
+/// The two loops over a 4 x 4 x 2 cm block (bottom fixed) and the tool's
+/// contact point over its top centre.
+fn two_loop_block() -> (hapticell_rt::two_loop::TwoLoopSim, [f64; 3]) {
+    use hapticell_core::haptics::{HapticScene, SceneConfig};
+    use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
+    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], Material::liver()).unwrap();
+    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
+    for n in cnn.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, 1e-9],
+    }) {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let scene = HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap();
+    let top = [0.02, 0.02, 0.02 + scene.contact_radius_m()];
+    let sim = hapticell_rt::two_loop::TwoLoopSim::start(
+        scene,
+        "block",
+        hapticell_rt::two_loop::TwoLoopConfig::default(),
+        1e-3,
+    )
+    .unwrap();
+    (sim, top)
 }

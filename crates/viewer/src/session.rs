@@ -297,6 +297,7 @@ impl Simulation for ViewerSim {
             contact: out.contact,
             tool_m: out.tool_center_m,
             fault: out.fault.is_some(),
+            stalled: false,
         }
     }
 
