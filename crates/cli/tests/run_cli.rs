@@ -348,9 +348,10 @@ fn run_with_a_udp_bridge() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
-/// A model far too large for the rate: every tick overruns for compute,
-/// and the summary says which rate the model holds and what to lower (a
-/// 67,626-node box at 10 kHz cannot tick in 100 us on any machine here).
+/// A single-rate tick far too slow for the rate: most ticks overrun for
+/// compute (the scheduler's own accounting), and the summary says which
+/// rate the model holds and what to change (a 67,626-node box stepped in
+/// each tick at 10 kHz).
 #[test]
 fn a_tick_too_slow_for_the_rate_gets_a_hint() {
     let d = tmp("too-slow");
@@ -366,6 +367,7 @@ fn a_tick_too_slow_for_the_rate_gets_a_hint() {
             sc.to_str().unwrap(),
             "--rate",
             "10000",
+            "--single-rate",
             "--no-rt",
             "--out",
         ])
@@ -379,7 +381,9 @@ fn a_tick_too_slow_for_the_rate_gets_a_hint() {
         .find(|l| l.starts_with("hint: the tick's compute"))
         .unwrap_or_else(|| panic!("no hint in:\n{stdout}"));
     assert!(
-        hint.contains("10000 Hz") && hint.contains("--iterations"),
+        hint.contains("10000 Hz")
+            && hint.contains("--iterations")
+            && hint.contains("--single-rate"),
         "{hint}"
     );
     let s = stats(&out);

@@ -12,9 +12,10 @@ use clap::Args;
 use hapticell_core::{Cnn, CnnParams, Components, Material};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{ScriptedDevice, Trajectory};
+use hapticell_rt::two_loop::TwoLoopConfig;
 use serde_json::json;
 
-use super::run::{LiveRun, live, make_scene, prepare_out_dir};
+use super::run::{LiveRun, Loops, live, make_scene_on, prepare_out_dir};
 
 /// Options of `hapticell demo`.
 #[derive(Debug, Args)]
@@ -68,9 +69,17 @@ pub struct DemoArgs {
     )]
     pub rate: f64,
 
-    /// Relaxation iterations per tick at most.
+    /// Relaxation iterations per step at most (a physics step with two
+    /// loops, a tick with --single-rate).
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub iterations: usize,
+
+    /// Step the whole network inside every haptic tick (the loop's rate is
+    /// the physics' rate: use a coarse --spacing such as 0.02). Default: two
+    /// loops, a physics thread and the haptic tick rendering its contact
+    /// model.
+    #[arg(long)]
+    pub single_rate: bool,
 
     /// Also record every tick's device input to `DIR/session.hcrec`.
     #[arg(long)]
@@ -197,13 +206,23 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let z_contact = z_top + radius + 0.5 * h;
     let keys = press_path(args.duration, cx, cy, z_contact, 0.006);
     let path = Trajectory::from_keyframes(&keys).context("press path")?;
-    let (sim, spec) = make_scene(
+    // A recording replays bit for bit only single-rate (see `run`).
+    let loops = if args.single_rate || args.record {
+        Loops::SingleRate { threads: 1 }
+    } else {
+        Loops::Two {
+            config: TwoLoopConfig::default(),
+            tick_s: 1.0 / args.rate,
+        }
+    };
+    let (sim, spec) = make_scene_on(
         cnn,
         radius,
         "falcon",
         args.iterations,
         [0.0; 3],
         "demo liver",
+        loops,
     )?;
     let device = ScriptedDevice::new(path, spec.clone(), "press-hold-release");
     if !args.quiet {

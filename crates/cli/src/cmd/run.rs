@@ -22,6 +22,7 @@ use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDev
 use hapticell_rt::record::{self, Recording};
 use hapticell_rt::runtime::{self, RunConfig, RunReport};
 use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::two_loop::{TwoLoopConfig, TwoLoopSim};
 use hapticell_rt::{SafetyConfig, Simulation, protocol};
 use serde_json::{Value, json};
 
@@ -98,10 +99,38 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 150.0, value_name = "US")]
     pub spin_us: f64,
 
-    /// Threads of the tick's solve: the haptic thread and N-1 persistent
-    /// workers (1 to 64; default 1).
+    /// Threads of the network's step: with two loops the physics thread
+    /// and N-1 persistent workers; with --single-rate the haptic thread and
+    /// N-1 workers (1 to 64; default 1).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub threads: usize,
+
+    /// Step the whole network inside every haptic tick, as before the two
+    /// loops: the loop's rate is then the physics' rate (a large model
+    /// cannot keep 1 kHz). Default: two loops, a physics thread at its own
+    /// rate and the haptic tick rendering its contact model.
+    #[arg(long)]
+    pub single_rate: bool,
+
+    /// Two loops: no new contact model from the physics thread for this
+    /// long (s) ramps the force to zero, as a silent device does.
+    #[arg(
+        long,
+        default_value_t = 0.1,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub physics_timeout: f64,
+
+    /// Two loops: the physics thread's time step and period at the start
+    /// and at least (s); it grows when a step takes longer (up to 0.02 s).
+    #[arg(
+        long,
+        default_value_t = 0.01,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub physics_period: f64,
 
     /// Working precision of the network: `f32` (default; the fast SIMD
     /// kernels) or `f64` (the reference kernels).
@@ -135,17 +164,34 @@ pub struct Prepared {
     pub label: String,
 }
 
-/// A scene from a network: tool of `radius_m`, device preset `device`,
-/// at most `iterations` relaxation iterations per tick.
-pub fn make_scene<T: Real>(
-    cnn: Cnn<T>,
-    radius_m: f64,
-    device: &str,
-    iterations: usize,
-    offset_m: [f64; 3],
-    label: &str,
-) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
-    make_scene_on(cnn, radius_m, device, iterations, offset_m, label, 1)
+/// How the network is stepped against the haptic tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Loops {
+    /// Inside every tick, on `threads` threads (the haptic thread's pool).
+    SingleRate {
+        /// Threads of the tick's solve.
+        threads: usize,
+    },
+    /// On a physics thread of its own (`hapticell_rt::two_loop`).
+    Two {
+        /// The physics thread's settings.
+        config: TwoLoopConfig,
+        /// The haptic tick's period (s).
+        tick_s: f64,
+    },
+}
+
+impl Loops {
+    /// Relaxation iterations per step: a single-rate tick gets the
+    /// scenario's budget capped at 25 (it must fit the tick), a physics
+    /// step the scenario's budget capped at 10 (so that a step of a large
+    /// model stays near its period; warm-started from the last step).
+    pub fn iterations(&self, scenario_max: usize) -> usize {
+        match self {
+            Loops::SingleRate { .. } => scenario_max.min(25),
+            Loops::Two { .. } => scenario_max.min(10),
+        }
+    }
 }
 
 /// The network of a scenario (built in f64) in precision `T`: rebuilt from
@@ -173,8 +219,9 @@ pub fn to_precision<T: Real>(src: &Cnn<f64>) -> Result<Cnn<T>> {
     Ok(cnn)
 }
 
-/// [`make_scene`] whose solves share `threads` threads (the haptic thread
-/// and `threads - 1` persistent workers).
+/// A scene from a network: tool of `radius_m`, device preset `device`,
+/// at most `iterations` relaxation iterations per step, stepped as
+/// `loops` says.
 pub fn make_scene_on<T: Real>(
     cnn: Cnn<T>,
     radius_m: f64,
@@ -182,7 +229,7 @@ pub fn make_scene_on<T: Real>(
     iterations: usize,
     offset_m: [f64; 3],
     label: &str,
-    threads: usize,
+    loops: Loops,
 ) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
     let mut cfg = SceneConfig::new(radius_m);
     cfg.device = haptics::DeviceSpec::preset(device).unwrap_or_else(haptics::DeviceSpec::falcon);
@@ -190,8 +237,15 @@ pub fn make_scene_on<T: Real>(
     cfg.pipeline.scene_offset_m = offset_m;
     let spec = spec_from_core(&cfg.device);
     let scene = HapticScene::new(cnn, cfg).context("cannot set up the haptic scene")?;
-    let sim = SceneSim::with_threads(scene, label, threads).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok((Box::new(sim), spec))
+    let sim: Box<dyn Simulation> = match loops {
+        Loops::SingleRate { threads } => Box::new(
+            SceneSim::with_threads(scene, label, threads).map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
+        Loops::Two { config, tick_s } => Box::new(
+            TwoLoopSim::start(scene, label, config, tick_s).map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
+    };
+    Ok((sim, spec))
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3]> {
@@ -224,9 +278,26 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
         (None, Some(p)) => p.sample(0.0).0,
         (None, None) => top_centre(&cnn, radius + 0.5 * h),
     };
+    // A recording replays bit for bit only when each tick computes its
+    // force from its own inputs: --record (and replay) run single-rate.
+    let loops = if args.single_rate || args.record || args.replay.is_some() {
+        Loops::SingleRate {
+            threads: args.threads,
+        }
+    } else {
+        Loops::Two {
+            config: TwoLoopConfig {
+                threads: args.threads,
+                stall_timeout_s: args.physics_timeout,
+                period_s: args.physics_period,
+                ..TwoLoopConfig::default()
+            },
+            tick_s: 1.0 / args.rate,
+        }
+    };
     let iterations = args
         .iterations
-        .unwrap_or(model.options.max_iterations.min(25));
+        .unwrap_or(loops.iterations(model.options.max_iterations));
     let label = args
         .scenario
         .file_stem()
@@ -240,17 +311,9 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
             iterations,
             offset,
             &label,
-            args.threads,
+            loops,
         )?,
-        "f64" => make_scene_on(
-            cnn,
-            radius,
-            &device,
-            iterations,
-            offset,
-            &label,
-            args.threads,
-        )?,
+        "f64" => make_scene_on(cnn, radius, &device, iterations, offset, &label, loops)?,
         p => bail!("--precision {p:?}: use f32 or f64"),
     };
     Ok(Prepared {
@@ -405,9 +468,34 @@ pub fn live(run: LiveRun) -> Result<RunReport> {
     if tty {
         eprintln!();
     }
-    let (report, _sim) = running.join().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (report, mut sim) = running.join().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model_age = sim.model_age_ticks();
+    let physics = sim.physics_report();
     let mut v = serde_json::to_value(&report).context("cannot encode stats")?;
     if let Value::Object(m) = &mut v {
+        m.insert(
+            "loops".into(),
+            json!(if physics.is_some() {
+                "two"
+            } else {
+                "single-rate"
+            }),
+        );
+        if let Some(p) = &physics {
+            m.insert(
+                "physics".into(),
+                json!({
+                    "rate_hz": p.rate_hz,
+                    "steps": p.steps,
+                    "step_us": p.step_us,
+                    "unconverged_steps": p.unconverged_steps,
+                    "late_steps": p.late_steps,
+                    "period_s": p.period_s,
+                    "threads": p.threads,
+                    "model_age_ticks": model_age,
+                }),
+            );
+        }
         m.insert(
             "machine".into(),
             json!({
@@ -424,6 +512,23 @@ pub fn live(run: LiveRun) -> Result<RunReport> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     if !run.quiet {
         print_summary(&report, &run.out);
+        if let (Some(p), Some(a)) = (&physics, &model_age) {
+            println!(
+                "physics thread: {} steps at {:.1} Hz on {} thread(s), period {:.1}-{:.1} ms ({} late steps, {} changes), step p50 {:.0} us p99 {:.0} us; contact model age p50 {:.0} p99 {:.0} max {:.0} ticks",
+                p.steps,
+                p.rate_hz,
+                p.threads,
+                p.period_s.start * 1e3,
+                p.period_s.max * 1e3,
+                p.late_steps,
+                p.period_s.changes,
+                p.step_us.p50,
+                p.step_us.p99,
+                a.p50,
+                a.p99,
+                a.max
+            );
+        }
     }
     Ok(report)
 }
@@ -498,7 +603,7 @@ fn too_slow_hint(r: &RunReport) -> Option<String> {
     // The rate whose period holds the p99 tick with a 10% margin.
     let holds_hz = (1e6 / (1.1 * r.compute_us.p99)).floor();
     Some(format!(
-        "the tick's compute (p99 {:.0} us) does not fit the {:.0} us period of {} Hz; this model holds about {} Hz (--rate), or lower the work per tick with --iterations N (at least 2) or a coarser spacing",
+        "the tick's compute (p99 {:.0} us) does not fit the {:.0} us period of {} Hz; this model holds about {} Hz (--rate), or lower the work per tick with --iterations N (at least 2) or a coarser spacing, or leave out --single-rate (the two loops step the model on a physics thread of its own)",
         r.compute_us.p99, period_us, r.rate_hz, holds_hz
     ))
 }
@@ -543,6 +648,21 @@ pub fn run(args: RunArgs) -> Result<()> {
         && !(d.is_finite() && d > 0.0)
     {
         bail!("--duration {d}: must be a positive number of seconds");
+    }
+    if !(args.physics_timeout.is_finite() && args.physics_timeout > 0.0) {
+        bail!(
+            "--physics-timeout {}: must be a positive number of seconds",
+            args.physics_timeout
+        );
+    }
+    if !(args.physics_period.is_finite()
+        && args.physics_period >= 1.0 / args.rate
+        && args.physics_period <= 0.02)
+    {
+        bail!(
+            "--physics-period {}: must be from one tick (1/--rate) to 0.02 s",
+            args.physics_period
+        );
     }
     if !(1..=64).contains(&args.threads) {
         bail!("--threads {}: use 1 to 64", args.threads);

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig};
+use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig, TwoRateScene};
 use hapticell_core::{Cnn, SolveReport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{Value, json};
@@ -221,10 +221,13 @@ pub struct RunResult {
     pub applied: Vec<(f64, f64)>,
 }
 
-/// The network a run steps: plain, or owned by a haptic scene (`[tool]`).
+/// The network a run steps: plain, owned by a haptic scene (`[tool]`),
+/// or by the two-loop haptics in simulated time (`[haptics]
+/// physics_period`).
 enum Engine {
     Plain(Box<Cnn<f64>>),
     Scene(Box<HapticScene<f64>>),
+    TwoRate(Box<TwoRateScene<f64>>),
 }
 
 impl Engine {
@@ -232,12 +235,14 @@ impl Engine {
         match self {
             Engine::Plain(c) => c,
             Engine::Scene(s) => s.cnn(),
+            Engine::TwoRate(s) => s.physics().cnn(),
         }
     }
     fn cnn_mut(&mut self) -> &mut Cnn<f64> {
         match self {
             Engine::Plain(c) => c,
             Engine::Scene(s) => s.cnn_mut(),
+            Engine::TwoRate(s) => s.physics_mut().scene_mut().cnn_mut(),
         }
     }
 }
@@ -302,7 +307,10 @@ fn simulate(
                         sc.source
                             .error(&t.key, format!("cannot set up the tool: {e}"))
                     })?;
-                    Engine::Scene(Box::new(scene))
+                    match sc.physics_period_steps {
+                        None => Engine::Scene(Box::new(scene)),
+                        Some(m) => Engine::TwoRate(Box::new(TwoRateScene::new(scene, m))),
+                    }
                 }
             };
             let n = steps(dt_s, duration_s);
@@ -341,11 +349,24 @@ fn simulate(
                         if s % every == 0 || s == n {
                             rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
                         }
-                        o.solve
+                        Some(o.solve)
                     }
-                    (e, _) => e.cnn_mut().step(dt_s, &model.options),
+                    (Engine::TwoRate(scene), Some(tool)) => {
+                        let stepped = (s - 1) % u64::from(scene.period_ticks()) == 0;
+                        let o = scene.tick(tool.item.position_at(t), dt_s);
+                        if let Some(f) = o.fault {
+                            bail!("the haptic scene reported a fault at t = {t} s: {f}");
+                        }
+                        if s % every == 0 || s == n {
+                            rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
+                        }
+                        stepped.then_some(o.solve)
+                    }
+                    (e, _) => Some(e.cnn_mut().step(dt_s, &model.options)),
                 };
-                stats.add(&rep);
+                if let Some(rep) = &rep {
+                    stats.add(rep);
+                }
                 check_state(engine.cnn(), t)?;
                 progress.inc();
                 if s % every == 0 || s == n {
@@ -390,8 +411,12 @@ fn simulate(
                 "method": method_name(sc),
                 "wall_time_s": started.elapsed().as_secs_f64(),
             });
-            if let (Engine::Scene(scene), Some(t)) = (&engine, &sc.tool) {
-                let m = scene.metrics();
+            let metrics = match &engine {
+                Engine::Scene(scene) => Some(scene.metrics()),
+                Engine::TwoRate(scene) => Some(scene.renderer().metrics()),
+                Engine::Plain(_) => None,
+            };
+            if let (Some(m), Some(t)) = (metrics, &sc.tool) {
                 tool_json = Some(json!({
                     "radius": t.item.radius_m,
                     "device": t.item.device,
@@ -403,6 +428,8 @@ fn simulate(
                     "time_above_safe_s": m.time_above_safe_s,
                     "safe_force_n": m.safe_force_n,
                     "fault_ticks": m.fault_ticks,
+                    "loops": if sc.physics_period_steps.is_some() { "two" } else { "single-rate" },
+                    "physics_period": sc.physics_period_steps.map(|m| f64::from(m) * dt_s),
                 }));
             }
             engine

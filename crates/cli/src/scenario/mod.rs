@@ -248,6 +248,10 @@ pub struct Scenario {
     pub vtk_frames: bool,
     /// Time between VTK frames (s), if given.
     pub vtk_every_s: Option<f64>,
+    /// `[haptics] physics_period`: the tool's force by the two-loop
+    /// algorithm in simulated time, the network stepped every this many
+    /// time steps (`None`: single-rate, every step).
+    pub physics_period_steps: Option<u32>,
 }
 
 /// Euclidean norm.
@@ -701,6 +705,36 @@ impl Scenario {
             }
         };
 
+        // Haptics.
+        let physics_period_steps = match raw.haptics.as_ref().and_then(|h| h.physics_period) {
+            None => None,
+            Some(p) => {
+                let key = KeyPath::root("haptics").key("physics_period");
+                let Solve::Dynamic { dt_s, .. } = solve else {
+                    return Err(src.error(&key, "needs [solve] kind = \"dynamic\""));
+                };
+                if tool.is_none() {
+                    return Err(src.error(
+                        &key,
+                        "needs a [tool]: it sets how the tool's force is computed",
+                    ));
+                }
+                let m = p / dt_s;
+                if !(p.is_finite()
+                    && p > 0.0
+                    && (m - m.round()).abs() <= 1e-6 * m.max(1.0)
+                    && m.round() >= 1.0
+                    && m.round() <= 1000.0)
+                {
+                    return Err(src.error(
+                        &key,
+                        format!("must be a positive multiple of dt = {dt_s} s, at most 1000 steps (got {p})"),
+                    ));
+                }
+                Some(m.round() as u32)
+            }
+        };
+
         Ok(Self {
             source: src,
             material,
@@ -721,6 +755,7 @@ impl Scenario {
             sweep_velocities,
             vtk_frames: raw.output.vtk_frames.unwrap_or(true),
             vtk_every_s: raw.output.vtk_every,
+            physics_period_steps,
         })
     }
 

@@ -41,6 +41,16 @@ pub struct RawScenario {
     /// `[output]`: what to write.
     #[serde(default)]
     pub output: RawOutput,
+    /// `[haptics]`: how the tool's force is computed.
+    pub haptics: Option<RawHaptics>,
+}
+
+/// `[haptics]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHaptics {
+    /// The physics period of the two-loop haptics (s), a multiple of `dt`.
+    pub physics_period: Option<f64>,
 }
 
 /// `[output]`.
