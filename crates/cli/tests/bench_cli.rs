@@ -248,15 +248,9 @@ fn bad_options_fail_in_one_line() {
 #[test]
 fn bench_scenarios_have_50000_nodes() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let data = root.join("../shared/data/liver-smooth.obj");
     let mut names = vec!["phantom-1khz.toml"];
-    if data.exists() {
+    if hapticell_testkit::shared_data("liver-smooth.obj").is_some() {
         names.push("liver-smooth-1khz.toml");
-    } else {
-        eprintln!(
-            "note: {} is absent; the liver scenario is skipped",
-            data.display()
-        );
     }
     for name in names {
         let p = root.join("scenarios/bench").join(name);

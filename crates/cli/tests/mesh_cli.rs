@@ -6,15 +6,7 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn data(name: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("note: {} is absent; test skipped", p.display());
-        None
-    }
+    hapticell_testkit::shared_data(name)
 }
 
 fn hapticell(args: &[&str]) -> Output {

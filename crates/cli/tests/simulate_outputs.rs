@@ -577,11 +577,9 @@ fn region_material_makes_a_stiffer_inclusion() {
 /// built through the libraries' APIs. Skipped when the data is absent.
 #[test]
 fn liver_mesh_with_tumour_matches_the_engine() {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver.msh");
-    if !data.is_file() {
-        eprintln!("skipped: {} is absent", data.display());
+    let Some(data) = hapticell_testkit::shared_data("liver.msh") else {
         return;
-    }
+    };
     let out = tmp("liver-tumour");
     ok(&simulate(
         &repo().join("scenarios/liver-tumour.toml"),
@@ -765,11 +763,9 @@ output_every = 0.01
 /// the shared data is absent.
 #[test]
 fn mesh_shaped_region_material_follows_the_surface() {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/liver.obj");
-    if !data.is_file() {
-        eprintln!("skipped: {} is absent", data.display());
+    let Some(data) = hapticell_testkit::shared_data("liver.obj") else {
         return;
-    }
+    };
     let dir = tmp("mesh-material");
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("inclusion.toml");

@@ -194,6 +194,8 @@ pub struct Cnn<T: Real> {
     pub(crate) omega: Option<f64>,
     /// Whether the next dynamic step starts the history afresh (BDF1).
     pub(crate) restart: bool,
+    /// Whether [`Cnn::step`] warm-starts from the extrapolated state.
+    pub(crate) extrapolate_warm_start: bool,
     /// The fast kernels' plan (runs, chunks, nonzero coefficients).
     pub(crate) plan: Plan,
     /// Whether f32 solves use the fast kernels (default) or the reference.
@@ -259,6 +261,7 @@ impl<T: Real> Cnn<T> {
             steps: 0,
             omega: None,
             restart: true,
+            extrapolate_warm_start: true,
             plan: Plan::new(&[], &[], &[0; crate::template::NEIGHBOURS], 0, |_, _| false),
             fast: true,
             exec: ExecHandle::default(),
@@ -639,6 +642,18 @@ impl<T: Real> Cnn<T> {
     /// restart, see `docs/validation.md`).
     pub fn restart_history(&mut self) {
         self.restart = true;
+    }
+
+    /// Whether [`Cnn::step`] starts its relaxation from the extrapolation
+    /// `u_n + dt (3 v_n - v_(n-1)) / 2` (`true`, the default: the best
+    /// start for small steps) or from `u_n`. A budget-limited solve puts
+    /// part of its error back into the next start through the
+    /// extrapolation's velocities, and the longer the step the more: the
+    /// two-rate physics (steps of 5-20 ms, a few iterations each) starts
+    /// from `u_n`, where the error of one step is not amplified by the next
+    /// (`tests/haptics_two_rate.rs`).
+    pub fn set_warm_start_extrapolation(&mut self, on: bool) {
+        self.extrapolate_warm_start = on;
     }
 
     /// Elastic strain energy `u^T K u / 2` plus kinetic energy

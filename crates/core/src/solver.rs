@@ -133,7 +133,8 @@ impl<T: Real> Cnn<T> {
     /// start stays within 0.52% (`docs/validation.md`).
     ///
     /// Each step is relaxed warm-started from an extrapolation of the last
-    /// levels, `u_n + dt (3 v_n - v_(n-1)) / 2`, at the free components.
+    /// levels, `u_n + dt (3 v_n - v_(n-1)) / 2`, at the free components, or
+    /// from `u_n` after [`Cnn::set_warm_start_extrapolation`]`(false)`.
     pub fn step(&mut self, dt: f64, opts: &SolveOptions) -> SolveReport {
         let bdf1 = self.restart;
         self.restart = false;
@@ -156,7 +157,11 @@ impl<T: Real> Cnn<T> {
         // Then B * inputs + F into bias (needs ubar at the neighbours).
         {
             let coef = BdfCoef {
-                dt: tdt,
+                warm_dt: if self.extrapolate_warm_start {
+                    tdt
+                } else {
+                    T::of(0.0)
+                },
                 third,
                 four,
                 half,
@@ -687,7 +692,8 @@ impl<T: Real> Cnn<T> {
 /// The constants of [`bdf_prepass`].
 #[derive(Clone, Copy)]
 struct BdfCoef<T> {
-    dt: T,
+    /// The warm start's step: `dt`, or zero to start from `u_n`.
+    warm_dt: T,
     third: T,
     four: T,
     half: T,
@@ -732,7 +738,7 @@ fn bdf_prepass<T: Real>(
                 vb[k] = vn;
                 up[k] = un;
                 vp[k] = vn;
-                let (warm, t) = (un + c.dt * vn, tg[k]);
+                let (warm, t) = (un + c.warm_dt * vn, tg[k]);
                 u[k] = if fx[k] & bit != 0 { t } else { warm };
             }
         } else {
@@ -742,7 +748,7 @@ fn bdf_prepass<T: Real>(
                 vb[k] = (c.four * vn - vpk) * c.third;
                 up[k] = un;
                 vp[k] = vn;
-                let (warm, t) = (un + c.dt * (c.half * (c.three * vn - vpk)), tg[k]);
+                let (warm, t) = (un + c.warm_dt * (c.half * (c.three * vn - vpk)), tg[k]);
                 u[k] = if fx[k] & bit != 0 { t } else { warm };
             }
         }

@@ -220,8 +220,10 @@ pub struct PhysicsSide<T: Real> {
 }
 
 impl<T: Real> PhysicsSide<T> {
-    /// The physics of `scene`.
-    pub fn new(scene: HapticScene<T>) -> Self {
+    /// The physics of `scene`; its network starts each step from the last
+    /// state ([`Cnn::set_warm_start_extrapolation`]).
+    pub fn new(mut scene: HapticScene<T>) -> Self {
+        scene.cnn_mut().set_warm_start_extrapolation(false);
         let grid = scene.cnn().grid();
         let h = grid.spacing_m();
         // The softest material sets the first-touch penalty: the patch

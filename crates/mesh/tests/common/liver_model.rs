@@ -11,14 +11,7 @@ use hapticell_mesh::{Units, VoxelizeOptions, read_path, voxelize_mesh};
 /// The shared `liver-smooth.obj` (`../shared/data` beside the
 /// repository), or `None` with a note on stderr when it is absent.
 pub fn shared_obj() -> Option<std::path::PathBuf> {
-    let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/liver-smooth.obj");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("note: {} is absent; skipped", p.display());
-        None
-    }
+    hapticell_testkit::shared_data("liver-smooth.obj")
 }
 
 /// The 20 cm liver with at least `nodes` cells: bed fixed, top pressed.

@@ -3,16 +3,9 @@
 
 use std::path::PathBuf;
 
-/// `../shared/data/NAME` beside the checkout, or `None` (with a note) if the
-/// folder is absent.
+/// `../shared/data/NAME` beside the checkout, or `None` (with a note) if
+/// absent; a failure instead under `HAPTICELL_REQUIRE_DATA=1`
+/// ([`hapticell_testkit::shared_data`]).
 pub fn data(name: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("note: {} is absent; test skipped", p.display());
-        None
-    }
+    hapticell_testkit::shared_data(name)
 }
