@@ -51,10 +51,11 @@ pub struct DemoArgs {
     #[arg(long)]
     pub force: bool,
 
-    /// Cube edge of the phantom (m).
+    /// Cube edge of the phantom (m); the default 6 mm gives 7,118 nodes,
+    /// for the two loops (with --single-rate use 0.02: 302 nodes).
     #[arg(
         long,
-        default_value_t = 0.02,
+        default_value_t = 0.006,
         value_name = "H",
         allow_negative_numbers = true
     )]
