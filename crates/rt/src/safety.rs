@@ -52,6 +52,12 @@ pub struct SafetyConfig {
     pub silent_timeout_s: f64,
     /// Consecutive compute overruns that trip the watchdog.
     pub overrun_limit: u32,
+    /// Largest change of the force sent to the device per second (N/s),
+    /// the last stage before the device, after the gain and the cap;
+    /// `None` takes `max_force_n` per 50 ms (as the engine's own pipeline).
+    /// A ramp-out (a silent device, a stalled physics, a trip) lowers the
+    /// force at the ramp's own pace, and a fault zeroes it at once.
+    pub max_force_rate_n_per_s: Option<f64>,
 }
 
 impl Default for SafetyConfig {
@@ -62,6 +68,7 @@ impl Default for SafetyConfig {
             max_force_n: 8.9,
             silent_timeout_s: 0.05,
             overrun_limit: 5,
+            max_force_rate_n_per_s: None,
         }
     }
 }
@@ -159,6 +166,8 @@ pub struct TickLogic {
     tripped: bool,
     silent: bool,
     stalled: bool,
+    /// The force sent on the last tick (N).
+    last_n: [f64; 3],
 }
 
 impl TickLogic {
@@ -172,6 +181,7 @@ impl TickLogic {
             tripped: false,
             silent: false,
             stalled: false,
+            last_n: [0.0; 3],
         }
     }
 
@@ -202,6 +212,7 @@ impl TickLogic {
             self.sim.reset();
             self.tripped = false;
             self.gain = 0.0;
+            self.last_n = [0.0; 3];
             events |= EventKind::Reset.bit();
         }
         if input.flags & FLAG_TIMING_FAULT != 0 && !self.tripped {
@@ -224,6 +235,7 @@ impl TickLogic {
         if !finite {
             self.sim.reset();
             self.gain = 0.0;
+            self.last_n = [0.0; 3];
             return TickOutcome {
                 force_n: [0.0; 3],
                 raw_force_n: [0.0; 3],
@@ -242,7 +254,8 @@ impl TickLogic {
                 EventKind::PhysicsBack.bit()
             };
         }
-        if silent || self.stalled || self.tripped {
+        let ramping_out = silent || self.stalled || self.tripped;
+        if ramping_out {
             self.gain = (self.gain - self.dt_s / self.cfg.ramp_out_s).max(0.0);
         } else {
             self.gain = (self.gain + self.dt_s / self.cfg.ramp_in_s).min(1.0);
@@ -253,6 +266,9 @@ impl TickLogic {
             let s = self.cfg.max_force_n / norm;
             f = f.map(|c| c * s);
         }
+        // The rate limit, last: the change of what the device renders.
+        let f = self.rate_limited(f, ramping_out);
+        self.last_n = f;
         TickOutcome {
             force_n: f,
             raw_force_n: out.force_n,
@@ -262,6 +278,30 @@ impl TickLogic {
             status: self.status(out.contact),
             events,
         }
+    }
+
+    /// The largest change of the sent force per tick (N).
+    pub fn max_step_n(&self) -> f64 {
+        let max = self.cfg.max_force_n;
+        self.cfg.max_force_rate_n_per_s.unwrap_or(max / 0.05) * self.dt_s
+    }
+
+    /// `f` moved towards from the last tick's force by at most
+    /// [`TickLogic::max_step_n`], direction kept; while ramping out a
+    /// force no larger than the last is sent as it is (the ramp's pace).
+    fn rate_limited(&self, f: [f64; 3], ramping_out: bool) -> [f64; 3] {
+        let sq = |v: [f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        if ramping_out && sq(f) <= sq(self.last_n) {
+            return f;
+        }
+        let step = self.max_step_n();
+        let d: [f64; 3] = std::array::from_fn(|a| f[a] - self.last_n[a]);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        if len <= step || !(len.is_finite() && step.is_finite()) {
+            return f;
+        }
+        let s = step / len;
+        std::array::from_fn(|a| self.last_n[a] + d[a] * s)
     }
 
     fn status(&self, contact: bool) -> u32 {
@@ -331,6 +371,75 @@ mod tests {
         let o = l.step(&input(221, -0.01, FLAG_DEVICE_OK));
         assert_eq!(o.events, EventKind::DeviceBack.bit());
         assert!(o.force_n[2] > 0.0);
+    }
+
+    /// A simulation whose force rises by `step_n` per tick from zero up to
+    /// `top_n` (as a pipeline at its own rate limit), then jumps to
+    /// `jump_n` at tick `jump_at`.
+    struct Rising {
+        tick: u64,
+        step_n: f64,
+        top_n: f64,
+        jump_at: u64,
+        jump_n: f64,
+    }
+
+    impl Simulation for Rising {
+        fn tick(&mut self, input: &DeviceInput, _dt_s: f64) -> SimOutput {
+            let t = self.tick;
+            self.tick += 1;
+            let f = if t >= self.jump_at {
+                self.jump_n
+            } else {
+                (self.step_n * t as f64).min(self.top_n)
+            };
+            SimOutput {
+                force_n: [0.0, 0.0, f],
+                contact: true,
+                tool_m: input.position_m,
+                ..SimOutput::default()
+            }
+        }
+        fn reset(&mut self) {
+            self.tick = 0;
+        }
+        fn nodes(&self) -> usize {
+            0
+        }
+    }
+
+    /// The ramp-in multiplies a force that is already rising at its own
+    /// limit; the rate limit after the gain keeps the sent force's change
+    /// per tick within the limit, and a jump of the simulation's force
+    /// is spread out.
+    #[test]
+    fn the_rate_limit_is_the_last_stage() {
+        let sim = Rising {
+            tick: 0,
+            step_n: 0.178,
+            top_n: 8.0,
+            jump_at: 400,
+            jump_n: 2.0,
+        };
+        let mut l = TickLogic::new(Box::new(sim), SafetyConfig::default(), 0.001);
+        let limit = l.max_step_n();
+        assert!((limit - 8.9 / 0.05 * 0.001).abs() < 1e-12);
+        let mut last = 0.0;
+        let mut largest = 0.0f64;
+        for t in 0..500 {
+            let o = l.step(&input(t, -0.01, FLAG_DEVICE_OK));
+            largest = largest.max((o.force_n[2] - last).abs());
+            last = o.force_n[2];
+            if t == 400 {
+                // The jump from 8 N to 2 N: one limited step down.
+                assert!((o.force_n[2] - (8.0 - limit)).abs() < 1e-9, "{o:?}");
+            }
+        }
+        assert!(
+            largest <= limit + 1e-12,
+            "{largest} N in one tick against {limit} N"
+        );
+        assert!((last - 2.0).abs() < 1e-12, "reaches the new force: {last}");
     }
 
     #[test]

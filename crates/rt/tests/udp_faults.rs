@@ -356,3 +356,99 @@ fn flood_in_the_running_loop_is_counted_in_the_report() {
     assert!(report.max_force_n > 1.0, "{}", report.max_force_n);
     assert!(report.max_force_n <= 5.0 + 1e-9, "{}", report.max_force_n);
 }
+
+/// A live link in simulated time: one datagram and one tick of the safety
+/// stage per millisecond, the device's silence judged as the runtime does.
+struct Link {
+    d: UdpDevice,
+    addr: SocketAddr,
+    peer: UdpSocket,
+    logic: hapticell_rt::safety::TickLogic,
+    silent_ns: u64,
+    tick: u64,
+}
+
+impl Link {
+    /// Sends `packet`, reads it at the tick's clock, runs the safety stage
+    /// and returns the force's z (N).
+    fn step(&mut self, packet: [u8; protocol::STATE_LEN]) -> f64 {
+        use hapticell_rt::safety::{FLAG_DEVICE_OK, TickInput};
+        self.peer.send_to(&packet, self.addr).unwrap();
+        let now_ns = 1_000_000 * (self.tick + 1);
+        let s = pump(&mut self.d, 1, now_ns);
+        let flags = if s.age_ns <= self.silent_ns {
+            FLAG_DEVICE_OK
+        } else {
+            0
+        };
+        let o = self.logic.step(&TickInput {
+            tick: self.tick,
+            device: s.input,
+            flags,
+        });
+        self.tick += 1;
+        o.force_n[2]
+    }
+}
+
+/// A bridge that hangs re-sending its last datagram, then loops over its
+/// old states, then runs its sequence numbers backwards, and at last
+/// restarts: through 10 s of each hostile phase the force stays exactly
+/// zero once the fresh states end (the silence plus the ramp-out), and it
+/// comes back only for the restarted session.
+#[test]
+fn a_hung_looping_or_backwards_bridge_never_brings_the_force_back() {
+    use hapticell_rt::safety::{SafetyConfig, TickLogic};
+    let d = dev();
+    let addr = d.local_addr().unwrap();
+    let safety = SafetyConfig::default();
+    let mut link = Link {
+        d,
+        addr,
+        peer: UdpSocket::bind("127.0.0.1:0").unwrap(),
+        // A wall at z = 0 pressed 5 mm: 2.5 N whenever the link is live.
+        logic: TickLogic::new(Box::new(SpringWall::new(0.0, 500.0)), safety, 1e-3),
+        silent_ns: (safety.silent_timeout_s * 1e9) as u64,
+        tick: 0,
+    };
+    let ts = |k: u64| 1_000 * k; // the bridge's clock (us)
+    // Fresh states for 0.5 s: the force ramps in.
+    let mut f = 0.0;
+    for k in 1..=500 {
+        f = link.step(state(k, ts(k), -0.005));
+    }
+    assert!(f > 2.0, "live force {f}");
+    let zero_after = ((safety.silent_timeout_s + safety.ramp_out_s) * 1e3) as u64 + 2;
+    type Phase<'a> = (&'a str, &'a dyn Fn(u64) -> [u8; protocol::STATE_LEN]);
+    let phases: [Phase; 3] = [
+        // Hung: the last datagram again and again.
+        ("hung", &|_| state(500, ts(500), -0.005)),
+        // Looping over the recorded session from its start.
+        ("looping", &|k| {
+            let s = 1 + k % 500;
+            state(s, ts(s), -0.005)
+        }),
+        // Running backwards from just below the last.
+        ("backwards", &|k| {
+            state(499 - (k % 498), ts(1_000_000 + k), -0.005)
+        }),
+    ];
+    for (name, packet) in phases {
+        for k in 0..10_000u64 {
+            let f = link.step(packet(k));
+            if k >= zero_after {
+                assert_eq!(f, 0.0, "{name}: force {f} N at {k} ms into it");
+            }
+        }
+    }
+    let c = link.d.udp_counters();
+    assert_eq!(c.pairings, 1, "{c:?}");
+    // A restart: a session's first packet with the clock moved on.
+    let t0 = 50_000_000;
+    let mut f = 0.0;
+    for k in 1..=500 {
+        f = link.step(state(k, t0 + ts(k), -0.005));
+    }
+    assert!(f > 2.0, "the restarted session's force: {f}");
+    assert_eq!(link.d.udp_counters().pairings, 2);
+}

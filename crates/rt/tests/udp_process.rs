@@ -123,7 +123,14 @@ fn udp_client_process_drives_the_loop() {
     // The loop keeps going and the client keeps getting forces.
     let (k2, f2) = wait_for(k + 300);
     assert!(k2 > k);
-    assert!(ctl.ticks() > ticks_after_flood + 200);
+    // (Forces that arrived while the flood was being sent count toward
+    // the 300, so how many ticks that took depends on the machine's
+    // speed: only that the loop went on is checked.)
+    assert!(
+        ctl.ticks() > ticks_after_flood,
+        "ticks {} after the flood at {ticks_after_flood}, forces {k} then {k2}",
+        ctl.ticks()
+    );
     assert!(
         f2 > 0.0 && f2 <= 3.0 + 1e-9,
         "the flood did not move the tool: {f2}"

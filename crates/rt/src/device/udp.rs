@@ -9,9 +9,17 @@
 //! * A packet whose sequence number is not above the last accepted one is a
 //!   `duplicate` (equal) or `stale` (lower: reordered or replayed), as is
 //!   one whose timestamp goes back; malformed datagrams are counted by what
-//!   is wrong with them. None of them changes the device state. A peer
-//!   whose ordering was poisoned (a sequence number or timestamp far
-//!   ahead) re-pairs after [`UdpConfig::repair_timeout_s`] of silence.
+//!   is wrong with them. None of them changes the device state, and none
+//!   counts as fresh data for the watchdog (its silence runs from the last
+//!   *accepted* state).
+//! * After [`UdpConfig::repair_timeout_s`] of such silence the same
+//!   address starts afresh only with a packet that is new: a session's
+//!   first packet (`seq` 1) whose timestamp is above every one accepted
+//!   from it (a restarted bridge; timestamps come from a clock that does
+//!   not restart with it, such as `CLOCK_MONOTONIC`), or a higher sequence
+//!   number after a timestamp poisoned far ahead. A hung bridge re-sending
+//!   its last datagram, one running backwards, or one looping over old
+//!   states never brings the force back.
 //! * At most [`UdpConfig::max_packets_per_tick`] datagrams are read per
 //!   tick, so a flood costs a bounded time; the kernel drops what overflows
 //!   its socket buffer.
@@ -87,6 +95,9 @@ pub struct UdpDevice {
     peer: Option<SocketAddr>,
     last_seq: Option<u64>,
     last_ts_us: u64,
+    /// The highest timestamp ever accepted from the paired address (us),
+    /// kept when the same address pairs again.
+    peer_peak_ts_us: Option<u64>,
     last_rx_ns: Option<u64>,
     input: DeviceInput,
     seq_out: u64,
@@ -104,6 +115,7 @@ impl UdpDevice {
             peer: None,
             last_seq: None,
             last_ts_us: 0,
+            peer_peak_ts_us: None,
             last_rx_ns: None,
             input: DeviceInput::default(),
             seq_out: 0,
@@ -156,14 +168,7 @@ impl UdpDevice {
                 self.pair(from);
             }
             Some(_) => {
-                // The same address starting a new session after a silence,
-                // or recovering from a packet that poisoned the ordering (a
-                // sequence number or timestamp far ahead): after the
-                // re-pair silence its next packet starts afresh.
-                let out_of_order = self
-                    .last_seq
-                    .is_some_and(|s| p.seq <= s || p.timestamp_us < self.last_ts_us);
-                if silent_long && out_of_order {
+                if silent_long && self.restarts(&p) {
                     self.pair(from);
                 }
             }
@@ -183,6 +188,14 @@ impl UdpDevice {
         c.accepted += 1;
         self.last_seq = Some(p.seq);
         self.last_ts_us = p.timestamp_us;
+        // A poisoned timestamp far ahead does not raise the peak: it would
+        // block a genuine restart for good.
+        if p.timestamp_us != u64::MAX {
+            self.peer_peak_ts_us = Some(
+                self.peer_peak_ts_us
+                    .map_or(p.timestamp_us, |t| t.max(p.timestamp_us)),
+            );
+        }
         self.last_rx_ns = Some(now_ns);
         self.input = DeviceInput {
             position_m: p.position_m,
@@ -191,7 +204,31 @@ impl UdpDevice {
         };
     }
 
+    /// Whether a packet of the paired address, after the re-pair silence,
+    /// starts afresh though it does not follow the last accepted one:
+    ///
+    /// * a sequence number above the last but a timestamp below it (the
+    ///   timestamp of the last was poisoned far ahead): new data;
+    /// * a session's first packet (`seq` 1) whose timestamp is above every
+    ///   one accepted from this address (a bridge restarted; its monotonic
+    ///   clock has moved on).
+    ///
+    /// Never a duplicate of the last (a hung bridge re-sending it), a lower
+    /// sequence number other than 1 (running backwards), or a session
+    /// start with an old timestamp (a bridge looping over a recording).
+    fn restarts(&self, p: &protocol::StatePacket) -> bool {
+        let Some(last) = self.last_seq else {
+            return false;
+        };
+        let forward_poisoned_ts = p.seq > last && p.timestamp_us < self.last_ts_us;
+        let new_session = p.seq == 1 && self.peer_peak_ts_us.is_none_or(|t| p.timestamp_us > t);
+        forward_poisoned_ts || new_session
+    }
+
     fn pair(&mut self, from: SocketAddr) {
+        if self.peer != Some(from) {
+            self.peer_peak_ts_us = None;
+        }
         self.peer = Some(from);
         self.last_seq = None;
         self.last_ts_us = 0;
