@@ -140,35 +140,3 @@ fn two_rate_force_follows_the_single_rate_reference() {
         assert!(work >= -0.01 * peak * DEPTH, "{table:?}");
     }
 }
-
-#[test]
-#[ignore]
-fn dump() {
-    let s = scene();
-    let top = 0.025 + s.contact_radius_m();
-    let mut single = s.clone();
-    let reference = run(|c| single.tick(c, DT), top);
-    let peak = reference.iter().map(|r| norm(r.1)).fold(0.0, f64::max);
-    for period in [5u32, 10] {
-        for blend in [period, period / 2, 1] {
-            let mut two = TwoRateScene::new(s.clone(), period);
-            two.set_blend_ticks(blend);
-            let got = run(|c| two.tick(c, DT), top);
-            let (mut sq, mut mx, mut st) = (0.0, 0.0f64, 0.0f64);
-            for k in 0..got.len() {
-                let e = norm(std::array::from_fn(|a| got[k].1[a] - reference[k].1[a]));
-                sq += e * e;
-                mx = mx.max(e);
-                if k > 0 {
-                    st = st.max(norm(std::array::from_fn(|a| got[k].1[a] - got[k - 1].1[a])));
-                }
-            }
-            println!(
-                "period {period} blend {blend}: rms {:.3}% max {:.3}% step {:.3}%",
-                100.0 * (sq / got.len() as f64).sqrt() / peak,
-                100.0 * mx / peak,
-                100.0 * st / peak
-            );
-        }
-    }
-}

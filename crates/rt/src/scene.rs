@@ -179,13 +179,18 @@ impl<T: Real> Simulation for SceneSim<T> {
     }
 
     fn write_field(&self, out: &mut [f32]) {
-        let cnn = self.scene.cnn();
-        for (chunk, n) in out.chunks_exact_mut(3).zip(cnn.cells()) {
-            let u = cnn.displacement(n);
-            chunk[0] = u[0] as f32;
-            chunk[1] = u[1] as f32;
-            chunk[2] = u[2] as f32;
-        }
+        copy_field(self.scene.cnn(), out);
+    }
+}
+
+/// The displacements of `cnn`'s cells (m, xyz interleaved, f32) into
+/// `out` (`3 * cells` long). Allocates nothing.
+pub fn copy_field<T: Real>(cnn: &hapticell_core::Cnn<T>, out: &mut [f32]) {
+    for (chunk, n) in out.chunks_exact_mut(3).zip(cnn.cells()) {
+        let u = cnn.displacement(n);
+        chunk[0] = u[0] as f32;
+        chunk[1] = u[1] as f32;
+        chunk[2] = u[2] as f32;
     }
 }
 

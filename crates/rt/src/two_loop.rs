@@ -466,16 +466,7 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsEnd {
         }
         *p.models.write() = Published { epoch, model };
         p.models.publish();
-        {
-            let cnn = p.physics.cnn();
-            let buf = p.field.write();
-            for (chunk, n) in buf.chunks_exact_mut(3).zip(cnn.cells()) {
-                let u = cnn.displacement(n);
-                chunk[0] = u[0] as f32;
-                chunk[1] = u[1] as f32;
-                chunk[2] = u[2] as f32;
-            }
-        }
+        crate::scene::copy_field(p.physics.cnn(), p.field.write());
         p.field.publish();
         steps += 1;
         let end = Instant::now();

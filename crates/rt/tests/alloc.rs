@@ -11,6 +11,8 @@ use std::net::UdpSocket;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+mod common;
+
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{
     Device, DeviceSpec, ScriptedDevice, Trajectory, UdpConfig, UdpDevice, VirtualDevice,
@@ -251,21 +253,9 @@ fn steady_state_ticks_allocate_nothing() {
     );
 }
 
-/// The two loops over a 4 x 4 x 2 cm block (bottom fixed) and the tool's
-/// contact point over its top centre.
+/// The two loops over the pressed block of `common`.
 fn two_loop_block() -> (hapticell_rt::two_loop::TwoLoopSim, [f64; 3]) {
-    use hapticell_core::haptics::{HapticScene, SceneConfig};
-    use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
-    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
-    let scene = HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap();
-    let top = [0.02, 0.02, 0.02 + scene.contact_radius_m()];
+    let (scene, top) = common::pressed_block();
     let sim = hapticell_rt::two_loop::TwoLoopSim::start(
         scene,
         "block",

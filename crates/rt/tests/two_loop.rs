@@ -2,30 +2,14 @@
 //! thread's contact models; a stalled physics ramps the force to zero
 //! within the configured timeout; a reset reaches the physics.
 
-use hapticell_core::haptics::{HapticScene, SceneConfig};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
+mod common;
+
 use hapticell_rt::device::DeviceInput;
 use hapticell_rt::safety::{EventKind, FLAG_DEVICE_OK, SafetyConfig, TickInput, TickLogic};
 use hapticell_rt::sim::Simulation;
 use hapticell_rt::two_loop::{TwoLoopConfig, TwoLoopSim};
 
 const DT: f64 = 1e-3;
-
-/// A 4 x 4 x 2 cm block at h = 5 mm, bottom fixed; the tool's contact
-/// height over the top centre.
-fn block() -> (HapticScene<f32>, [f64; 3]) {
-    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
-    let scene = HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap();
-    let top = [0.02, 0.02, 0.02 + scene.contact_radius_m()];
-    (scene, top)
-}
 
 fn input(tick: u64, p: [f64; 3]) -> TickInput {
     TickInput {
@@ -60,7 +44,7 @@ fn drive(
 
 #[test]
 fn a_stalled_physics_ramps_the_force_to_zero_within_its_timeout() {
-    let (scene, top) = block();
+    let (scene, top) = common::pressed_block();
     let config = TwoLoopConfig {
         stall_timeout_s: 0.05,
         ..TwoLoopConfig::default()
@@ -113,7 +97,7 @@ fn a_stalled_physics_ramps_the_force_to_zero_within_its_timeout() {
 
 #[test]
 fn the_physics_steps_beside_the_ticks_and_a_reset_reaches_it() {
-    let (scene, top) = block();
+    let (scene, top) = common::pressed_block();
     let mut sim = TwoLoopSim::start(scene, "block", TwoLoopConfig::default(), DT).unwrap();
     let press = [top[0], top[1], top[2] - 0.003];
     let mut f = [0.0; 3];
