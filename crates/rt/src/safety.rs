@@ -65,7 +65,7 @@ impl Default for SafetyConfig {
         Self {
             ramp_in_s: 0.2,
             ramp_out_s: 0.02,
-            max_force_n: 8.9,
+            max_force_n: crate::device::DeviceSpec::falcon().max_force_n,
             silent_timeout_s: 0.05,
             overrun_limit: 5,
             max_force_rate_n_per_s: None,
@@ -328,6 +328,9 @@ mod tests {
     use super::*;
     use crate::sim::SpringWall;
 
+    /// The default force cap: a Falcon's.
+    const MAX: f64 = 8.0;
+
     fn input(tick: u64, z: f64, flags: u32) -> TickInput {
         TickInput {
             tick,
@@ -346,7 +349,7 @@ mod tests {
     #[test]
     fn ramps_in_caps_and_ramps_out_when_silent() {
         let mut l = logic(SpringWall::new(0.0, 1000.0));
-        // 1 cm deep: 10 N raw, capped at 8.9 N once ramped in.
+        // 1 cm deep: 10 N raw, capped at the Falcon's 8 N once ramped in.
         let o = l.step(&input(0, -0.01, FLAG_DEVICE_OK));
         assert!(
             (o.force_n[2] - 10.0 * 0.005).abs() < 1e-12,
@@ -356,11 +359,11 @@ mod tests {
         let mut last = o.force_n[2];
         for t in 1..200 {
             let o = l.step(&input(t, -0.01, FLAG_DEVICE_OK));
-            assert!(o.force_n[2] >= last && o.force_n[2] <= 8.9 + 1e-12);
+            assert!(o.force_n[2] >= last - 1e-12 && o.force_n[2] <= MAX + 1e-12);
             last = o.force_n[2];
         }
         assert_eq!(l.gain(), 1.0);
-        assert!((last - 8.9).abs() < 1e-12);
+        assert!((last - MAX).abs() < 1e-12);
         // Silent: gone within ramp_out (20 ms = 20 ticks), an event on the edge.
         let o = l.step(&input(200, -0.01, 0));
         assert_eq!(o.events, EventKind::DeviceSilent.bit());
@@ -423,7 +426,7 @@ mod tests {
         };
         let mut l = TickLogic::new(Box::new(sim), SafetyConfig::default(), 0.001);
         let limit = l.max_step_n();
-        assert!((limit - 8.9 / 0.05 * 0.001).abs() < 1e-12);
+        assert!((limit - MAX / 0.05 * 0.001).abs() < 1e-12);
         let mut last = 0.0;
         let mut largest = 0.0f64;
         for t in 0..500 {

@@ -34,10 +34,10 @@ use std::sync::Arc;
 
 use hapticell_core::Real;
 use hapticell_core::exec::ExecHandle;
+use hapticell_core::haptics::HapticScene;
 use hapticell_core::haptics::timing::StageTimes;
-use hapticell_core::haptics::{self, HapticScene};
 
-use crate::device::{DeviceInput, DeviceSpec};
+use crate::device::DeviceInput;
 use crate::sim::{SimOutput, Simulation};
 use crate::workers::{Pool, PoolError};
 
@@ -191,16 +191,5 @@ pub fn copy_field<T: Real>(cnn: &hapticell_core::Cnn<T>, out: &mut [f32]) {
         chunk[0] = u[0] as f32;
         chunk[1] = u[1] as f32;
         chunk[2] = u[2] as f32;
-    }
-}
-
-/// The runtime's device limits from the engine's device specification.
-pub fn spec_from_core(d: &haptics::DeviceSpec) -> DeviceSpec {
-    DeviceSpec {
-        name: d.name.to_string(),
-        max_force_n: d.max_force_n,
-        max_stiffness_n_per_m: d.max_stiffness_n_per_m,
-        max_damping_n_s_per_m: d.max_damping_n_s_per_m,
-        workspace_radius_m: d.workspace_radius_m,
     }
 }

@@ -15,7 +15,7 @@ use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{DeviceInput, ScriptedDevice, Trajectory};
 use hapticell_rt::runtime::{self, RunConfig};
 use hapticell_rt::safety::SafetyConfig;
-use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::scene::SceneSim;
 use hapticell_rt::sim::{SimOutput, Simulation};
 
 /// An 8 x 8 x 4 cm box of liver (1 cm cubes), bottom fixed.
@@ -111,7 +111,7 @@ fn injected_faults_zero_the_force_on_that_tick_report_and_reset() {
         "0,0.04,0.04,0.06\n0.3,0.04,0.04,0.049\n2.2,0.04,0.04,0.049\n2.4,0.04,0.04,0.06\n",
     )
     .unwrap();
-    let dev = ScriptedDevice::new(t, spec_from_core(&SceneConfig::new(0.01).device), "press");
+    let dev = ScriptedDevice::new(t, SceneConfig::new(0.01).device, "press");
     let csv = dir.join("force.csv");
     let cfg = RunConfig {
         duration_s: Some(2.4),

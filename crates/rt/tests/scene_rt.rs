@@ -12,7 +12,7 @@ use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{ScriptedDevice, Trajectory};
 use hapticell_rt::record::{Recording, replay};
 use hapticell_rt::runtime::{self, RunConfig, ThreadEvent};
-use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::scene::SceneSim;
 
 struct Counting;
 static BYTES: AtomicU64 = AtomicU64::new(0);
@@ -74,7 +74,7 @@ fn device() -> ScriptedDevice {
         "0,0.04,0.04,0.06\n0.3,0.04,0.04,0.049\n0.5,0.04,0.04,0.049\n0.8,0.04,0.04,0.06\n",
     )
     .unwrap();
-    let spec = spec_from_core(&SceneConfig::new(0.01).device);
+    let spec = SceneConfig::new(0.01).device;
     ScriptedDevice::new(t, spec, "press")
 }
 

@@ -23,7 +23,7 @@ use hapticell_core::haptics::{HapticScene, SceneConfig};
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 use hapticell_rt::device::{Device, ScriptedDevice, TickClock, Trajectory};
 use hapticell_rt::safety::{FLAG_DEVICE_OK, SafetyConfig, TickInput, TickLogic};
-use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::scene::SceneSim;
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
@@ -111,7 +111,7 @@ fn soak(ticks: u64) {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dt_s = 1e-3;
     let sim = scene();
-    let spec = spec_from_core(&SceneConfig::new(0.01).device);
+    let spec = SceneConfig::new(0.01).device;
     let max_force_n = spec.max_force_n;
     let safety = SafetyConfig {
         max_force_n,

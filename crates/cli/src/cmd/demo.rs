@@ -225,7 +225,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "demo liver",
         loops,
     )?;
-    let device = ScriptedDevice::new(path, spec.clone(), "press-hold-release");
+    let device = ScriptedDevice::new(path, spec, "press-hold-release");
     if !args.quiet {
         println!(
             "demo: phantom liver, {nodes} nodes (h = {h} m, {} fixed on the table), tool r = {radius} m \

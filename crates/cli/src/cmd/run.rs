@@ -21,7 +21,7 @@ use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDevice};
 use hapticell_rt::record::{self, Recording};
 use hapticell_rt::runtime::{self, RunConfig, RunReport};
-use hapticell_rt::scene::{SceneSim, spec_from_core};
+use hapticell_rt::scene::SceneSim;
 use hapticell_rt::two_loop::{TwoLoopConfig, TwoLoopSim};
 use hapticell_rt::{SafetyConfig, Simulation, protocol};
 use serde_json::{Value, json};
@@ -235,7 +235,7 @@ pub fn make_scene_on<T: Real>(
     cfg.device = haptics::DeviceSpec::preset(device).unwrap_or_else(haptics::DeviceSpec::falcon);
     cfg.solve.max_iterations = iterations.max(1);
     cfg.pipeline.scene_offset_m = offset_m;
-    let spec = spec_from_core(&cfg.device);
+    let spec = cfg.device;
     let scene = HapticScene::new(cnn, cfg).context("cannot set up the haptic scene")?;
     let sim: Box<dyn Simulation> = match loops {
         Loops::SingleRate { threads } => Box::new(
@@ -696,7 +696,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             };
             let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
             (
-                Box::new(ScriptedDevice::new(path, prep.spec.clone(), "[tool].path")),
+                Box::new(ScriptedDevice::new(path, prep.spec, "[tool].path")),
                 Some(d),
             )
         }
@@ -707,7 +707,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             let path = Trajectory::load(Path::new(rest)).map_err(|e| anyhow::anyhow!("{e}"))?;
             let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
             (
-                Box::new(ScriptedDevice::new(path, prep.spec.clone(), rest)),
+                Box::new(ScriptedDevice::new(path, prep.spec, rest)),
                 Some(d),
             )
         }
@@ -721,7 +721,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             };
             let dev = UdpDevice::bind(UdpConfig {
                 bind,
-                spec: prep.spec.clone(),
+                spec: prep.spec,
                 ..UdpConfig::default()
             })
             .with_context(|| format!("cannot bind udp:{bind}"))?;

@@ -20,36 +20,10 @@ pub use scripted::{ScriptError, ScriptedDevice, Trajectory};
 pub use udp::{UdpConfig, UdpCounters, UdpDevice};
 pub use virtual_device::{VirtualDevice, VirtualHandle};
 
-use serde::Serialize;
-
-/// The limits of a device, which the force pipeline respects.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DeviceSpec {
-    /// A name for reports.
-    pub name: String,
-    /// Largest force the device can render (N).
-    pub max_force_n: f64,
-    /// Largest stiffness it renders stably (N/m).
-    pub max_stiffness_n_per_m: f64,
-    /// Largest damping (N s/m).
-    pub max_damping_n_s_per_m: f64,
-    /// Radius of its workspace (m).
-    pub workspace_radius_m: f64,
-}
-
-impl DeviceSpec {
-    /// A Novint Falcon-like device (8.9 N, 3 kN/m, 10 cm workspace), the
-    /// default for scripted runs.
-    pub fn falcon() -> Self {
-        Self {
-            name: "falcon".into(),
-            max_force_n: 8.9,
-            max_stiffness_n_per_m: 3000.0,
-            max_damping_n_s_per_m: 20.0,
-            workspace_radius_m: 0.05,
-        }
-    }
-}
+/// The limits of a device, which the force pipeline respects: the
+/// engine's one specification (its presets, `falcon` and `touch`, are the
+/// values CHAI3D's drivers report).
+pub use hapticell_core::haptics::DeviceSpec;
 
 /// One reading of the device.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

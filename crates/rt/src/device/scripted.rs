@@ -209,7 +209,7 @@ impl ScriptedDevice {
 
 impl Device for ScriptedDevice {
     fn spec(&self) -> DeviceSpec {
-        self.spec.clone()
+        self.spec
     }
     fn read(&mut self, clock: &TickClock) -> DeviceSample {
         let (p, v) = self.traj.sample(clock.t_s);

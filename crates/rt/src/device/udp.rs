@@ -238,7 +238,7 @@ impl UdpDevice {
 
 impl Device for UdpDevice {
     fn spec(&self) -> DeviceSpec {
-        self.cfg.spec.clone()
+        self.cfg.spec
     }
 
     fn read(&mut self, clock: &TickClock) -> DeviceSample {

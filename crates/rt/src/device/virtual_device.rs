@@ -77,7 +77,7 @@ impl VirtualHandle {
 
 impl Device for VirtualDevice {
     fn spec(&self) -> DeviceSpec {
-        self.spec.clone()
+        self.spec
     }
 
     fn read(&mut self, _clock: &TickClock) -> DeviceSample {
