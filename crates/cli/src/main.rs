@@ -38,8 +38,16 @@ enum Command {
     Bench(cmd::bench::BenchArgs),
 }
 
+/// Exit status of a command-line usage error (an unknown option, a
+/// missing argument), as clap and most command-line tools use it; other
+/// failures exit with 1.
+const USAGE_ERROR: u8 = 2;
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(&e),
+    };
     let result = match cli.command {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Mesh(a) => cmd::mesh::run(a),
@@ -56,4 +64,31 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `--help` and `--version` print as clap has them; a usage error prints
+/// one line (clap's message up to its usage block, and where to look) and
+/// exits with [`USAGE_ERROR`].
+fn usage_error(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+        let _ = e.print();
+        return ExitCode::SUCCESS;
+    }
+    if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+        // `hapticell` alone: the help, as a usage error.
+        let _ = e.print();
+        return ExitCode::from(USAGE_ERROR);
+    }
+    let text = e.render().to_string();
+    let message: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .take_while(|l| !l.starts_with("Usage:"))
+        .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+        .collect();
+    let message = message.join(" ");
+    let message = message.strip_prefix("error: ").unwrap_or(&message);
+    eprintln!("error: {message} (see `hapticell --help`)");
+    ExitCode::from(USAGE_ERROR)
 }

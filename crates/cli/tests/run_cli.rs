@@ -389,3 +389,28 @@ fn a_tick_too_slow_for_the_rate_gets_a_hint() {
     let s = stats(&out);
     assert!(s["overrun_causes"]["compute"].as_u64().unwrap() * 2 >= s["ticks"].as_u64().unwrap());
 }
+
+/// A usage error (an unknown option, a missing argument) exits with 2 and
+/// one line on standard error, for every command; `--help` exits with 0.
+#[test]
+fn usage_errors_exit_2_with_one_line() {
+    for args in [
+        &["--bogus"][..],
+        &["run"],
+        &["run", "x.toml", "--no-such-option"],
+        &["simulate"],
+        &["mesh", "--spacing"],
+        &["bench", "--only", "sweep", "--frobnicate"],
+    ] {
+        let o = bin().args(args).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            err.starts_with("error: ") && err.contains("--help"),
+            "{err}"
+        );
+    }
+    let o = bin().args(["run", "--help"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0));
+}

@@ -107,7 +107,7 @@ The full run takes a few minutes; --quick runs small versions of every case in s
   hapticell bench --only scaling --plot docs/img/scaling.png
   hapticell bench --quick --json                   seconds; for CI
 
-Exit status: 0 on success; 1 with a one-line reason on bad input."
+Exit status: 0 on success; 1 with a one-line reason on bad input or a failure; 2 with one line for a usage error (an unknown option, a missing argument)."
 )]
 pub struct BenchArgs {
     /// Print one JSON object on standard output instead of the table.

@@ -25,7 +25,7 @@ on a table, pressed 6 mm deep by a 1 cm spherical tool and released, in the real
 (1000 Hz). Opens the viewer unless --headless (falling back to headless where no display is \
 available); headless, writes stats.json and force.csv to the output folder and prints the stats. \
 Works on a fresh checkout with no files of its own.",
-    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
+    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input or a failure; 2 with one line for a usage error (an unknown option, a missing argument)."
 )]
 pub struct DemoArgs {
     /// Run without the viewer. Without this flag the viewer opens on the

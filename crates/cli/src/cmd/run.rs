@@ -40,7 +40,7 @@ docs/device-protocol.md; `udp` alone binds 127.0.0.1:47800). Writes stats.json (
 compute percentiles, the percentiles of each stage of the tick: read, collide, step, react, \
 render; overruns by cause, watchdog events) and force.csv (t,x,y,z,fx,fy,fz,contact) to the \
 output folder. Ctrl-C stops the run cleanly.",
-    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input."
+    after_help = "Exit status: 0 on success; 1 with a one-line reason on bad input or a failure; 2 with one line for a usage error (an unknown option, a missing argument)."
 )]
 pub struct RunArgs {
     /// The scenario file (TOML, SI units).

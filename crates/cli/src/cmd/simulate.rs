@@ -25,8 +25,8 @@ use crate::scenario::{Scenario, Solve};
 its outputs: summary.json, probes.csv, reaction.csv (with [[displacement]]), tool.csv (with \
 [tool]), VTK files (result.vtu; for dynamic runs also frames/*.vtu and result.pvd) and PNG \
 plots. Scenario files are TOML in SI units (m, s, N, Pa, kg/m^3); see docs/scenario-format.md.",
-    after_help = "Exit status: 0 on success; 1 with one line on standard error otherwise, \
-for a bad scenario: error: FILE:LINE: `KEY`: reason"
+    after_help = "Exit status: 0 on success; 1 with one line on standard error for bad input or a \
+failure, for a bad scenario: error: FILE:LINE: `KEY`: reason; 2 with one line for a usage error."
 )]
 pub struct SimulateArgs {
     /// The scenario file (TOML; lengths in m, times in s, forces in N,
