@@ -414,3 +414,39 @@ fn usage_errors_exit_2_with_one_line() {
     let o = bin().args(["run", "--help"]).output().unwrap();
     assert_eq!(o.status.code(), Some(0));
 }
+
+/// Two runs into one output folder: the second is refused with one line
+/// while the first writes there (no mix of two runs' files), and the
+/// folder holds the first run's complete outputs afterwards.
+#[test]
+fn a_second_run_into_the_same_folder_is_refused_while_the_first_writes() {
+    let d = tmp("two-runs");
+    let sc = cube_scenario(&d, 3.0);
+    let out = d.join("out");
+    let mut first = bin()
+        .args(["run", sc.to_str().unwrap(), "--quiet", "--no-rt", "--out"])
+        .arg(&out)
+        .spawn()
+        .unwrap();
+    // The lock appears once the first run has claimed the folder.
+    let lock = out.join(".hapticell.lock");
+    let mut polls = 0;
+    while !lock.exists() {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        polls += 1;
+        assert!(polls < 3000, "the first run never took the folder");
+    }
+    let second = bin()
+        .args(["run", sc.to_str().unwrap(), "--quiet", "--force", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let e = one_line_error(&second);
+    assert_eq!(second.status.code(), Some(1));
+    assert!(e.contains("another hapticell run"), "{e}");
+    assert!(first.wait().unwrap().success());
+    assert!(!lock.exists(), "the lock is gone with the run");
+    let s = stats(&out);
+    assert_eq!(s["ticks"].as_u64(), Some(force_rows(&out).len() as u64));
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -161,7 +161,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             return Ok(());
         }
     }
-    prepare_out_dir(&args.out, args.force)?;
+    let _lock = prepare_out_dir(&args.out, args.force)?;
 
     let h = args.spacing;
     let model = hapticell_mesh::phantom::try_liver(h)

@@ -343,26 +343,71 @@ pub fn top_centre<T: Real>(cnn: &Cnn<T>, above_m: f64) -> [f64; 3] {
 }
 
 /// Creates `dir` or checks it is empty (unless `force`).
-pub fn prepare_out_dir(dir: &Path, force: bool) -> Result<()> {
+pub fn prepare_out_dir(dir: &Path, force: bool) -> Result<OutLock> {
     if dir.exists() {
         if !dir.is_dir() {
             bail!("output {} exists and is not a folder", dir.display());
-        }
-        let non_empty = std::fs::read_dir(dir)
-            .with_context(|| format!("cannot read output folder {}", dir.display()))?
-            .next()
-            .is_some();
-        if non_empty && !force {
-            bail!(
-                "output folder {} is not empty: pass --force to write into it, or choose another with --out",
-                dir.display()
-            );
         }
     } else {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output folder {}", dir.display()))?;
     }
-    Ok(())
+    let lock = OutLock::take(dir)?;
+    let non_empty = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read output folder {}", dir.display()))?
+        .filter_map(|e| e.ok())
+        .any(|e| e.file_name() != OutLock::NAME);
+    if non_empty && !force {
+        bail!(
+            "output folder {} is not empty: pass --force to write into it, or choose another with --out",
+            dir.display()
+        );
+    }
+    Ok(lock)
+}
+
+/// An exclusive lock on an output folder for the length of a run: a
+/// second run into the same folder is refused instead of leaving files of
+/// two runs side by side. An advisory `flock` on `DIR/.hapticell.lock`,
+/// released by the system if the process dies; the file is removed when
+/// the lock is dropped.
+#[derive(Debug)]
+pub struct OutLock {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl OutLock {
+    /// The lock file's name in the folder.
+    pub const NAME: &'static str = ".hapticell.lock";
+
+    fn take(dir: &Path) -> Result<Self> {
+        use std::os::fd::AsRawFd;
+        let path = dir.join(Self::NAME);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        // SAFETY: flock on a file descriptor this process owns; no memory
+        // is passed.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            bail!(
+                "another hapticell run is writing into {}: wait for it to end, or choose another folder with --out",
+                dir.display()
+            );
+        }
+        Ok(Self { file, path })
+    }
+}
+
+impl Drop for OutLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+        let _ = &self.file;
+    }
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -735,7 +780,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             (Box::new(dev), args.duration)
         }
     };
-    prepare_out_dir(&out, args.force)?;
+    let _lock = prepare_out_dir(&out, args.force)?;
     live(LiveRun {
         sim: prep.sim,
         device,
@@ -770,7 +815,7 @@ fn replay_run(args: &RunArgs, rec_path: &Path, out: &Path) -> Result<()> {
             prep.sim.nodes()
         );
     }
-    prepare_out_dir(out, args.force)?;
+    let _lock = prepare_out_dir(out, args.force)?;
     let fin = out.join("force.csv");
     let tmp = out.join("force.csv.tmp");
     let f =
