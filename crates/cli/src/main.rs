@@ -59,8 +59,10 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the error and its causes, outermost first.
-            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+            // One line: the error and its causes, outermost first, with
+            // control bytes from the input (a terminal's escape sequences)
+            // shown escaped rather than sent to the terminal.
+            eprintln!("error: {}", one_line(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }
@@ -91,4 +93,18 @@ fn usage_error(e: &clap::Error) -> ExitCode {
     let message = message.strip_prefix("error: ").unwrap_or(&message);
     eprintln!("error: {message} (see `hapticell --help`)");
     ExitCode::from(USAGE_ERROR)
+}
+
+/// `text` on one line: line breaks as spaces, every other control
+/// character escaped (`\u{1b}`).
+fn one_line(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '\n' | '\r' => out.push(' '),
+            c if c.is_control() => out.extend(c.escape_default()),
+            c => out.push(c),
+        }
+    }
+    out
 }

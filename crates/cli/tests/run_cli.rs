@@ -450,3 +450,21 @@ fn a_second_run_into_the_same_folder_is_refused_while_the_first_writes() {
     assert_eq!(s["ticks"].as_u64(), Some(force_rows(&out).len() as u64));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// Control bytes of an input (a terminal escape sequence in a mesh's
+/// coordinate) are shown escaped in the one-line error, never sent raw.
+#[test]
+fn errors_escape_control_bytes_from_the_input() {
+    let d = tmp("escape");
+    let mesh = d.join("bad.obj");
+    std::fs::write(&mesh, "v 0 0 \u{1b}[31mx\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let o = bin()
+        .args(["mesh", "--spacing", "0.1"])
+        .arg(&mesh)
+        .output()
+        .unwrap();
+    let e = one_line_error(&o);
+    assert!(!e.contains('\u{1b}'), "a raw escape byte: {e:?}");
+    assert!(e.contains("\\u{1b}"), "{e}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
