@@ -13,6 +13,26 @@ fn err(line: usize, message: String) -> MeshError {
     }
 }
 
+/// The lines of `text` ended by LF, CRLF or a lone CR (old Mac files), as
+/// `str::lines` but for the last.
+fn any_lines(text: &str) -> impl Iterator<Item = &str> {
+    let mut rest = text;
+    std::iter::from_fn(move || {
+        if rest.is_empty() {
+            return None;
+        }
+        match rest.find(['\r', '\n']) {
+            None => Some(std::mem::take(&mut rest)),
+            Some(i) => {
+                let line = &rest[..i];
+                let end = if rest[i..].starts_with("\r\n") { 2 } else { 1 };
+                rest = &rest[i + end..];
+                Some(line)
+            }
+        }
+    })
+}
+
 /// Reads an OBJ file held in memory.
 pub fn read_obj(data: &[u8]) -> Result<Mesh, MeshError> {
     let text = std::str::from_utf8(data).map_err(|e| {
@@ -26,7 +46,7 @@ pub fn read_obj(data: &[u8]) -> Result<Mesh, MeshError> {
     let mut positions: Vec<[f64; 3]> = Vec::new();
     let mut triangles: Vec<[u32; 3]> = Vec::new();
     let mut corners: Vec<u32> = Vec::new();
-    for (ln, raw) in text.lines().enumerate() {
+    for (ln, raw) in any_lines(text).enumerate() {
         let ln = ln + 1;
         let line = raw.split('#').next().unwrap_or("").trim();
         let mut toks = line.split_whitespace();
@@ -84,4 +104,26 @@ pub fn read_obj(data: &[u8]) -> Result<Mesh, MeshError> {
     };
     m.validate()?;
     Ok(Mesh::Surface(m))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_line_ending_reads_the_same() {
+        let lf = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n";
+        let want = read_obj(lf.as_bytes()).unwrap();
+        for (name, text) in [
+            ("CRLF", lf.replace('\n', "\r\n")),
+            ("CR", lf.replace('\n', "\r")),
+            ("no final break", lf.trim_end().to_string()),
+        ] {
+            let got = read_obj(text.as_bytes()).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(got, want, "{name}");
+        }
+        // Line numbers in errors count CR-only lines too.
+        let e = read_obj(b"v 0 0 0\rv 1 0\r").unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+    }
 }
