@@ -468,3 +468,24 @@ fn errors_escape_control_bytes_from_the_input() {
     assert!(e.contains("\\u{1b}"), "{e}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A scripted path with huge (finite) coordinates is refused up front with
+/// one line, instead of a run whose force.csv holds infinities.
+#[test]
+fn a_scripted_path_with_huge_coordinates_is_refused() {
+    let d = tmp("huge-path");
+    let sc = cube_scenario(&d, 1.0);
+    let path = d.join("huge.csv");
+    std::fs::write(&path, "0,0,0,0.7\n0.5,1e300,0,0.7\n").unwrap();
+    let o = bin()
+        .args(["run", sc.to_str().unwrap(), "--quiet", "--device"])
+        .arg(format!("scripted:{}", path.display()))
+        .arg("--out")
+        .arg(d.join("out"))
+        .output()
+        .unwrap();
+    let e = one_line_error(&o);
+    assert!(e.contains("out of range"), "{e}");
+    assert!(!d.join("out").join("force.csv").exists());
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -53,7 +53,31 @@ pub enum ScriptError {
     /// No keyframes at all.
     #[error("trajectory has no keyframes")]
     Empty,
+    /// A coordinate beyond [`MAX_COORDINATE_M`], or a time beyond
+    /// [`MAX_TIME_S`]: finite, but far outside any workspace, and the
+    /// interpolation between such keyframes overflows.
+    #[error(
+        "trajectory keyframe {keyframe}: {what} {value} is out of range (at most {limit} in magnitude)"
+    )]
+    OutOfRange {
+        /// 1-based keyframe number.
+        keyframe: usize,
+        /// `time (s)` or `coordinate (m)`.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// The bound.
+        limit: f64,
+    },
 }
+
+/// Largest magnitude of a trajectory coordinate (m): a kilometre, far
+/// beyond any device's workspace and small enough that differences and
+/// velocities between keyframes stay finite.
+pub const MAX_COORDINATE_M: f64 = 1e3;
+
+/// Largest magnitude of a keyframe time (s): about 31 years.
+pub const MAX_TIME_S: f64 = 1e9;
 
 /// Keyframes `(t, [x, y, z])`, linear in between.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,8 +87,9 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    /// From keyframes `[t, x, y, z]`, checked (finite, times strictly
-    /// increasing, at least one).
+    /// From keyframes `[t, x, y, z]`, checked (finite, within
+    /// [`MAX_TIME_S`] and [`MAX_COORDINATE_M`], times strictly increasing,
+    /// at least one).
     pub fn from_keyframes(keys: &[[f64; 4]]) -> Result<Self, ScriptError> {
         if keys.is_empty() {
             return Err(ScriptError::Empty);
@@ -78,6 +103,18 @@ impl Trajectory {
                     text: format!("{k:?}"),
                 });
             }
+            let range = |what, value: f64, limit| ScriptError::OutOfRange {
+                keyframe: i + 1,
+                what,
+                value,
+                limit,
+            };
+            if k[0].abs() > MAX_TIME_S {
+                return Err(range("time (s)", k[0], MAX_TIME_S));
+            }
+            if let Some(&x) = k[1..].iter().find(|x| x.abs() > MAX_COORDINATE_M) {
+                return Err(range("coordinate (m)", x, MAX_COORDINATE_M));
+            }
             if let Some(&last) = t_s.last()
                 && k[0] <= last
             {
@@ -85,6 +122,17 @@ impl Trajectory {
                     line: i + 1,
                     t: k[0],
                 });
+            }
+            if let (Some(&t0), Some(p0)) = (t_s.last(), p_m.last()) {
+                let p0: [f64; 3] = *p0;
+                let dt = k[0] - t0;
+                if let Some(a) = (0..3).find(|&a| !((k[1 + a] - p0[a]) / dt).is_finite()) {
+                    return Err(range(
+                        "coordinate (m) for the time step",
+                        k[1 + a],
+                        MAX_COORDINATE_M,
+                    ));
+                }
             }
             t_s.push(k[0]);
             p_m.push([k[1], k[2], k[3]]);
@@ -233,6 +281,23 @@ impl Device for ScriptedDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_coordinates_and_times_are_refused() {
+        for text in [
+            "0,0,0,0\n1,1e300,0,0\n",
+            "0,-1e308,0,0\n1,1e308,0,0\n",
+            "0,0,0,0\n1e12,0,0,0\n",
+            "0,0,0,0\n5e-324,1,0,0\n",
+        ] {
+            let e = Trajectory::parse(text).unwrap_err();
+            assert!(matches!(e, ScriptError::OutOfRange { .. }), "{text:?}: {e}");
+            assert!(e.to_string().contains("out of range"), "{e}");
+        }
+        let ok = Trajectory::parse("0,-1000,0,0\n1,1000,0,0\n").unwrap();
+        let (p, v) = ok.sample(0.5);
+        assert!(p.iter().chain(&v).all(|x| x.is_finite()));
+    }
 
     #[test]
     fn interpolates_and_holds_the_ends() {
