@@ -489,3 +489,34 @@ fn a_scripted_path_with_huge_coordinates_is_refused() {
     assert!(!d.join("out").join("force.csv").exists());
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// An input path on the command line that is not a regular file (a
+/// device such as /dev/zero reads without end) is refused with one line
+/// before anything is read: the scenario, a mesh, a scripted trajectory.
+/// (/dev/null here, which ends at once, so a regression fails rather than
+/// hangs.)
+#[test]
+fn inputs_that_are_not_regular_files_are_refused() {
+    let d = tmp("devices");
+    let mesh = d.join("null.obj");
+    std::os::unix::fs::symlink("/dev/null", &mesh).unwrap();
+    let sc = cube_scenario(&d, 1.0);
+    let cases: Vec<Vec<String>> = vec![
+        vec!["simulate".into(), "/dev/null".into()],
+        vec!["mesh".into(), mesh.display().to_string(), "--spacing".into(), "0.01".into()],
+        vec![
+            "run".into(),
+            sc.display().to_string(),
+            "--device".into(),
+            "scripted:/dev/null".into(),
+            "--out".into(),
+            d.join("out").display().to_string(),
+        ],
+    ];
+    for args in cases {
+        let o = bin().args(&args).output().unwrap();
+        let e = one_line_error(&o);
+        assert!(e.contains("not a regular file"), "{args:?}: {e}");
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -306,9 +306,12 @@ pub fn save_model(path: &Path, model: &VoxelModel) -> Result<(), MeshError> {
 /// Loads a model saved by [`save_model`]; a damaged file, another version or
 /// another kind of file is refused with a clear message.
 pub fn load_model(path: &Path) -> Result<VoxelModel, MeshError> {
-    let d = std::fs::read(path).map_err(|err| MeshError::Io {
-        path: path.to_path_buf(),
-        err,
-    })?;
+    let d =
+        crate::read::read_input_file(path, crate::read::MAX_MESH_FILE_BYTES).map_err(|err| {
+            MeshError::Io {
+                path: path.to_path_buf(),
+                err,
+            }
+        })?;
     model_from_bytes(&d).map_err(|e| e.in_file(path))
 }

@@ -276,10 +276,21 @@ fn components(axes: &Option<Vec<Axis>>) -> Components {
     }
 }
 
+/// Largest scenario or tool-path file read (bytes): 64 MiB.
+pub const MAX_SCENARIO_BYTES: u64 = 64 << 20;
+
+/// A regular text file of at most `max_bytes`, as UTF-8
+/// ([`hapticell_mesh::read::read_input_file`]).
+pub fn read_text(path: &Path, max_bytes: u64) -> std::io::Result<String> {
+    let data = hapticell_mesh::read::read_input_file(path, max_bytes)?;
+    String::from_utf8(data)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"))
+}
+
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        let text = read_text(path, MAX_SCENARIO_BYTES).map_err(|e| ScenarioError {
             file: path.to_path_buf(),
             line: None,
             key: None,
@@ -978,7 +989,7 @@ fn tool(
 
 /// Reads `t,x,y,z` rows (an optional header line; `#` comments).
 fn read_path_csv(file: &Path) -> Result<Vec<[f64; 4]>, String> {
-    let text = std::fs::read_to_string(file)
+    let text = read_text(file, MAX_SCENARIO_BYTES)
         .map_err(|e| format!("cannot read {}: {e}", file.display()))?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {

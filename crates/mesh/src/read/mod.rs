@@ -65,11 +65,51 @@ pub fn read_bytes(data: &[u8], format: Format) -> Result<Mesh, MeshError> {
     }
 }
 
+/// Largest input mesh or model file read (bytes): 4 GiB.
+pub const MAX_MESH_FILE_BYTES: u64 = 4 << 30;
+
+/// Reads a whole input file, which must be a regular file (not a device,
+/// a pipe or a folder, whose reads may never end) of at most `max_bytes`;
+/// the error says which rule failed.
+pub fn read_input_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "not a regular file (a device, pipe or folder is not read)",
+        ));
+    }
+    if meta.len() > max_bytes {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            format!(
+                "{} bytes, more than the {} read at most",
+                meta.len(),
+                max_bytes
+            ),
+        ));
+    }
+    // The file may still grow while it is read: read one byte past the
+    // limit to notice.
+    let mut data = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path)?
+        .take(max_bytes + 1)
+        .read_to_end(&mut data)?;
+    if data.len() as u64 > max_bytes {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            format!("grew past the {max_bytes} bytes read at most while being read"),
+        ));
+    }
+    Ok(data)
+}
+
 /// Reads a mesh file (format from the extension) and scales it to metres.
 /// Errors name the file.
 pub fn read_path(path: &Path, units: Units) -> Result<Mesh, MeshError> {
     let format = Format::from_path(path).map_err(|e| e.in_file(path))?;
-    let data = std::fs::read(path).map_err(|err| MeshError::Io {
+    let data = read_input_file(path, MAX_MESH_FILE_BYTES).map_err(|err| MeshError::Io {
         path: path.to_path_buf(),
         err,
     })?;

@@ -76,6 +76,9 @@ pub enum ScriptError {
 /// velocities between keyframes stay finite.
 pub const MAX_COORDINATE_M: f64 = 1e3;
 
+/// Largest trajectory file read (bytes): 64 MiB.
+pub const MAX_TRAJECTORY_BYTES: u64 = 64 << 20;
+
 /// Largest magnitude of a keyframe time (s): about 31 years.
 pub const MAX_TIME_S: f64 = 1e9;
 
@@ -186,10 +189,27 @@ impl Trajectory {
 
     /// Reads and parses a file.
     pub fn load(path: &Path) -> Result<Self, ScriptError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScriptError::Io {
+        let io = |source| ScriptError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        // A regular file of bounded size: a device or an endless pipe is
+        // refused, not read until memory runs out.
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if !meta.is_file() || meta.len() > MAX_TRAJECTORY_BYTES {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "not a regular file of at most {MAX_TRAJECTORY_BYTES} bytes (a device, pipe or folder is not read)"
+                ),
+            )));
+        }
+        let mut text = String::new();
+        std::io::Read::read_to_string(
+            &mut std::io::Read::take(std::fs::File::open(path).map_err(io)?, MAX_TRAJECTORY_BYTES),
+            &mut text,
+        )
+        .map_err(io)?;
         Self::parse(&text)
     }
 
