@@ -492,7 +492,8 @@ fn a_scripted_path_with_huge_coordinates_is_refused() {
 
 /// An input path on the command line that is not a regular file (a
 /// device such as /dev/zero reads without end) is refused with one line
-/// before anything is read: the scenario, a mesh, a scripted trajectory.
+/// before anything is read: the scenario, a mesh, a scripted trajectory,
+/// a recording to replay.
 /// (/dev/null here, which ends at once, so a regression fails rather than
 /// hangs.)
 #[test]
@@ -503,7 +504,12 @@ fn inputs_that_are_not_regular_files_are_refused() {
     let sc = cube_scenario(&d, 1.0);
     let cases: Vec<Vec<String>> = vec![
         vec!["simulate".into(), "/dev/null".into()],
-        vec!["mesh".into(), mesh.display().to_string(), "--spacing".into(), "0.01".into()],
+        vec![
+            "mesh".into(),
+            mesh.display().to_string(),
+            "--spacing".into(),
+            "0.01".into(),
+        ],
         vec![
             "run".into(),
             sc.display().to_string(),
@@ -511,6 +517,14 @@ fn inputs_that_are_not_regular_files_are_refused() {
             "scripted:/dev/null".into(),
             "--out".into(),
             d.join("out").display().to_string(),
+        ],
+        vec![
+            "run".into(),
+            sc.display().to_string(),
+            "--replay".into(),
+            "/dev/null".into(),
+            "--out".into(),
+            d.join("out2").display().to_string(),
         ],
     ];
     for args in cases {

@@ -256,6 +256,13 @@ impl Recording {
             path: path.to_path_buf(),
             why,
         };
+        // A regular file (its size bounds the read); a device or a pipe
+        // would be read without end.
+        if !std::fs::metadata(path).map_err(io)?.is_file() {
+            return Err(fmt(
+                "not a regular file (a device, pipe or folder is not read)".into(),
+            ));
+        }
         let mut f = File::open(path).map_err(io)?;
         let mut h = [0u8; HEADER_LEN];
         let mut got = 0;
