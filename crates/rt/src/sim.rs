@@ -29,9 +29,11 @@ pub struct SimOutput {
 }
 
 /// A simulation the haptic thread can step. `tick` runs inside the haptic
-/// tick: it must not block, allocate, lock or log, and must be
-/// deterministic (the same inputs give bit-identical outputs), so a
-/// recorded run replays exactly.
+/// tick: it must not block, allocate, lock or log. A simulation computed
+/// in the tick itself is deterministic (the same inputs give bit-identical
+/// outputs), so a recorded run replays exactly; the two loops
+/// (`crate::two_loop`) are not, since their physics runs on a thread of
+/// its own, and `hapticell run` records only single-rate runs.
 pub trait Simulation: Send {
     /// Advances by `dt_s` with the tool at `input` and returns the force.
     fn tick(&mut self, input: &DeviceInput, dt_s: f64) -> SimOutput;

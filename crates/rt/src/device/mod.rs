@@ -16,7 +16,9 @@ mod scripted;
 mod udp;
 mod virtual_device;
 
-pub use scripted::{ScriptError, ScriptedDevice, Trajectory};
+pub use scripted::{
+    MAX_COORDINATE_M, MAX_TIME_S, MAX_TRAJECTORY_BYTES, ScriptError, ScriptedDevice, Trajectory,
+};
 pub use udp::{UdpConfig, UdpCounters, UdpDevice};
 pub use virtual_device::{VirtualDevice, VirtualHandle};
 
