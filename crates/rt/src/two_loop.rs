@@ -144,11 +144,6 @@ pub struct PeriodStats {
     pub changes: u64,
 }
 
-/// Everything the physics thread returns when it stops.
-struct PhysicsEnd {
-    report: PhysicsReport,
-}
-
 /// A handle on the physics thread ([`TwoLoopSim::control`]).
 #[derive(Debug, Clone)]
 pub struct PhysicsControl {
@@ -171,7 +166,7 @@ pub struct TwoLoopSim {
     tool: Writer<[f64; 3]>,
     field: std::cell::RefCell<Reader<Vec<f32>>>,
     shared: Arc<Shared>,
-    thread: Option<JoinHandle<PhysicsEnd>>,
+    thread: Option<JoinHandle<PhysicsReport>>,
     epoch: u64,
     stall_ticks: u64,
     ever_model: bool,
@@ -305,8 +300,8 @@ impl TwoLoopSim {
     pub fn stop_physics(&mut self) -> Option<PhysicsReport> {
         if let Some(t) = self.thread.take() {
             self.shared.stop.store(true, Ordering::Release);
-            if let Ok(end) = t.join() {
-                self.report = Some(end.report);
+            if let Ok(report) = t.join() {
+                self.report = Some(report);
             }
         }
         self.report.clone()
@@ -400,7 +395,7 @@ struct PhysicsLoop<T: Real> {
     threads: usize,
 }
 
-fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsEnd {
+fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
     let mut hist = Histogram::new();
     let mut steps = 0u64;
     let mut unconverged = 0u64;
@@ -490,10 +485,9 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsEnd {
             pstats.max = pstats.max.max(period_s);
             p.physics.scene_mut().cnn_mut().restart_history();
         }
-        next_start = Some(t0.max(next_start.unwrap_or(t0)) + Duration::from_secs_f64(dt));
-        if end > next_start.unwrap_or(end) {
-            next_start = Some(end);
-        }
+        // This step's period ends at t0 + dt (the wait above put t0 at or
+        // after the last period's end); a late step starts the next at once.
+        next_start = Some((t0 + Duration::from_secs_f64(dt)).max(end));
         if model.fault.is_some() {
             // Wait for the haptic side's reset before stepping a latched
             // scene again.
@@ -505,18 +499,16 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsEnd {
         }
     }
     let wall = started.elapsed().as_secs_f64();
-    PhysicsEnd {
-        report: PhysicsReport {
-            steps,
-            rate_hz: steps as f64 / wall.max(1e-9),
-            step_us: hist.summary_us(),
-            unconverged_steps: unconverged,
-            late_steps: late,
-            period_s: PeriodStats {
-                end: period_s,
-                ..pstats
-            },
-            threads: p.threads,
+    PhysicsReport {
+        steps,
+        rate_hz: steps as f64 / wall.max(1e-9),
+        step_us: hist.summary_us(),
+        unconverged_steps: unconverged,
+        late_steps: late,
+        period_s: PeriodStats {
+            end: period_s,
+            ..pstats
         },
+        threads: p.threads,
     }
 }

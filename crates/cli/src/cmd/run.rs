@@ -373,7 +373,8 @@ pub fn prepare_out_dir(dir: &Path, force: bool) -> Result<OutLock> {
 /// the lock is dropped.
 #[derive(Debug)]
 pub struct OutLock {
-    file: std::fs::File,
+    /// Held, not read: the lock lives as long as the open file.
+    _file: std::fs::File,
     path: PathBuf,
 }
 
@@ -399,14 +400,14 @@ impl OutLock {
                 dir.display()
             );
         }
-        Ok(Self { file, path })
+        Ok(Self { _file: file, path })
     }
 }
 
 impl Drop for OutLock {
     fn drop(&mut self) {
+        // The lock itself goes with `_file`, closed after this.
         let _ = std::fs::remove_file(&self.path);
-        let _ = &self.file;
     }
 }
 
