@@ -5,10 +5,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-
-mod cmd;
-mod output;
-mod scenario;
+use hapticell::{cmd, one_line};
 
 /// Real-time haptic simulation of soft tissue (a cellular neural network on
 /// a cubic grid, after Sabouri-Manesh et al.).
@@ -93,18 +90,4 @@ fn usage_error(e: &clap::Error) -> ExitCode {
     let message = message.strip_prefix("error: ").unwrap_or(&message);
     eprintln!("error: {message} (see `hapticell --help`)");
     ExitCode::from(USAGE_ERROR)
-}
-
-/// `text` on one line: line breaks as spaces, every other control
-/// character escaped (`\u{1b}`).
-fn one_line(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '\n' | '\r' => out.push(' '),
-            c if c.is_control() => out.extend(c.escape_default()),
-            c => out.push(c),
-        }
-    }
-    out
 }

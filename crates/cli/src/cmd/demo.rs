@@ -15,7 +15,7 @@ use hapticell_rt::device::{ScriptedDevice, Trajectory};
 use hapticell_rt::two_loop::TwoLoopConfig;
 use serde_json::json;
 
-use super::run::{LiveRun, Loops, live, make_scene_on, prepare_out_dir};
+use super::run::{LiveRun, Loops, Stop, live, make_scene_on, prepare_out_dir};
 
 /// Options of `hapticell demo`.
 #[derive(Debug, Args)]
@@ -255,6 +255,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             json!({"spacing_m": h, "nodes": nodes, "tool_radius_m": radius, "press_depth_m": 0.006,
                    "iterations_per_tick": args.iterations, "path": keys}),
         )],
+        stop: Stop::CtrlC,
     })?;
     Ok(())
 }

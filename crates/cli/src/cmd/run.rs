@@ -10,6 +10,7 @@
 use std::io::IsTerminal;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -450,6 +451,34 @@ pub struct LiveRun {
     pub quiet: bool,
     /// Extra entries for stats.json.
     pub extra: Vec<(String, Value)>,
+    /// What ends the run early: Ctrl-C (a SIGINT handler is installed)
+    /// or a flag the caller sets (an embedding, like Python, that keeps
+    /// its own handler).
+    pub stop: Stop,
+}
+
+/// What ends a real-time run before its duration.
+#[derive(Debug, Clone, Default)]
+pub enum Stop {
+    /// Ctrl-C: the run installs a SIGINT handler.
+    #[default]
+    CtrlC,
+    /// The caller sets this flag; no handler is installed.
+    Flag(Arc<AtomicBool>),
+}
+
+impl Stop {
+    fn arm(&self) {
+        if matches!(self, Stop::CtrlC) {
+            install_sigint();
+        }
+    }
+    fn requested(&self) -> bool {
+        match self {
+            Stop::CtrlC => INTERRUPTED.load(Ordering::Relaxed),
+            Stop::Flag(f) => f.load(Ordering::Relaxed),
+        }
+    }
 }
 
 fn load_average() -> Option<f64> {
@@ -462,8 +491,8 @@ fn load_average() -> Option<f64> {
 }
 
 /// Runs the loop, shows the status line, writes stats.json (force.csv is
-/// written by the runtime) and returns the report.
-pub fn live(run: LiveRun) -> Result<RunReport> {
+/// written by the runtime) and returns the report and stats.json's value.
+pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
     let cfg = RunConfig {
         rate_hz: run.rate_hz,
         duration_s: run.duration_s,
@@ -482,14 +511,14 @@ pub fn live(run: LiveRun) -> Result<RunReport> {
             .context("cannot replace the old session.hcrec")?;
     }
     let load_start = load_average();
-    install_sigint();
+    run.stop.arm();
     let mut running =
         runtime::start(run.sim, run.device, cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     let ctl = running.control();
     let tty = !run.quiet && std::io::stderr().is_terminal();
     while !running.is_finished() {
         std::thread::sleep(Duration::from_millis(100));
-        if INTERRUPTED.load(Ordering::Relaxed) {
+        if run.stop.requested() {
             ctl.stop();
         }
         if tty {
@@ -576,7 +605,7 @@ pub fn live(run: LiveRun) -> Result<RunReport> {
             );
         }
     }
-    Ok(report)
+    Ok((report, v))
 }
 
 /// Prints the stats in a few lines.
@@ -672,6 +701,12 @@ fn rt_policy(args_no_rt: bool, pin: &str) -> Result<RtPolicy> {
 
 /// Runs `hapticell run`.
 pub fn run(args: RunArgs) -> Result<()> {
+    run_with(args, Stop::CtrlC).map(|_| ())
+}
+
+/// Runs `hapticell run` with `stop` ending it early; returns stats.json's
+/// value (a replay's is `null`: it writes force.csv only).
+pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
     let out = args.out.clone().unwrap_or_else(|| {
         let stem = args
             .scenario
@@ -714,7 +749,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         bail!("--threads {}: use 1 to 64", args.threads);
     }
     if let Some(rec) = &args.replay {
-        return replay_run(&args, rec, &out);
+        return replay_run(&args, rec, &out).map(|()| Value::Null);
     }
     let (kind, rest) = match &args.device {
         None => ("tool", ""),
@@ -800,8 +835,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             ),
             ("label".into(), json!(prep.label)),
         ],
-    })?;
-    Ok(())
+        stop,
+    })
+    .map(|(_, stats)| stats)
 }
 
 fn replay_run(args: &RunArgs, rec_path: &Path, out: &Path) -> Result<()> {

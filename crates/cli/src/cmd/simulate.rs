@@ -2,6 +2,7 @@
 //! as fast as it goes, with its outputs written to a folder.
 
 use std::io::IsTerminal;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -87,20 +88,33 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         vtk: !args.no_vtk,
         plots: !args.no_plots,
     };
-    let summary = match &sc.sweep_velocities {
-        None => {
-            let mut progress = Progress::new(total_steps(&sc));
-            let r = simulate(&sc, model, &out, &opts, &mut progress)?;
-            progress.finish();
-            out.write("summary.json", pretty(&r.summary).as_bytes())?;
-            r.summary
-        }
-        Some(vs) => sweep(&sc, vs, &out, &opts)?,
-    };
+    let r = simulate_into(&sc, model, &out, &opts, None)?;
     if !args.quiet {
-        print_summary(&out.root, &summary);
+        print_summary(&out.root, &r.summary);
     }
     Ok(())
+}
+
+/// Runs the scenario `sc` (built as `model`) into `out`: every file of
+/// `hapticell simulate`, summary.json last. With `stop`, the run ends with
+/// an error at the next step after it is set (an interrupt from Python).
+pub fn simulate_into(
+    sc: &Scenario,
+    model: Model,
+    out: &OutDir,
+    opts: &Outputs,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult> {
+    match &sc.sweep_velocities {
+        None => {
+            let mut progress = Progress::new(total_steps(sc), stop);
+            let r = simulate(sc, model, out, opts, &mut progress)?;
+            progress.finish();
+            out.write("summary.json", pretty(&r.summary).as_bytes())?;
+            Ok(r)
+        }
+        Some(vs) => sweep(sc, vs, out, opts, stop),
+    }
 }
 
 /// `hapticell-out/<stem>`.
@@ -156,16 +170,17 @@ pub struct Outputs {
 }
 
 /// A progress bar on standard error, shown only when it is a terminal and
-/// the run has taken more than a second.
-struct Progress {
+/// the run has taken more than a second; and the check of a stop request.
+struct Progress<'a> {
     bar: ProgressBar,
     start: Instant,
     shown: bool,
     enabled: bool,
+    stop: Option<&'a AtomicBool>,
 }
 
-impl Progress {
-    fn new(total: u64) -> Self {
+impl<'a> Progress<'a> {
+    fn new(total: u64, stop: Option<&'a AtomicBool>) -> Self {
         let bar = ProgressBar::with_draw_target(Some(total.max(1)), ProgressDrawTarget::hidden());
         bar.set_style(
             ProgressStyle::with_template(
@@ -179,14 +194,21 @@ impl Progress {
             start: Instant::now(),
             shown: false,
             enabled: std::io::stderr().is_terminal(),
+            stop,
         }
     }
-    fn inc(&mut self) {
+    /// One step done; an error if a stop was asked for.
+    fn inc(&mut self) -> Result<()> {
+        if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            self.finish();
+            bail!("interrupted");
+        }
         self.bar.inc(1);
         if self.enabled && !self.shown && self.start.elapsed() > Duration::from_secs(1) {
             self.bar.set_draw_target(ProgressDrawTarget::stderr());
             self.shown = true;
         }
+        Ok(())
     }
     fn finish(&self) {
         if self.shown {
@@ -211,7 +233,22 @@ fn steps(dt_s: f64, duration_s: f64) -> u64 {
 /// A probe's name and its `(t, u)` samples (s, m).
 pub type ProbeSeries = (String, Vec<(f64, [f64; 3])>);
 
-/// The result of one run.
+/// One row of tool.csv: time (s), tool centre (m), force on the tool
+/// after the pipeline (N), contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ToolSample {
+    /// Time (s).
+    pub t_s: f64,
+    /// The tool centre (m).
+    pub center_m: [f64; 3],
+    /// The force a device would render (N).
+    pub force_n: [f64; 3],
+    /// In contact.
+    pub contact: bool,
+}
+
+/// The result of a run, besides its files: the series behind probes.csv,
+/// reaction.csv and tool.csv, as numbers.
 pub struct RunResult {
     /// summary.json.
     pub summary: Value,
@@ -219,6 +256,14 @@ pub struct RunResult {
     pub probes: Vec<ProbeSeries>,
     /// `(t, fraction of the first [[displacement]] reached)`.
     pub applied: Vec<(f64, f64)>,
+    /// `(t, total reaction on the driven nodes)` (s, N), with
+    /// `[[displacement]]`.
+    pub reaction: Vec<(f64, [f64; 3])>,
+    /// The tool's rows, with `[tool]`.
+    pub tool: Vec<ToolSample>,
+    /// A velocity sweep's runs, `(velocity m/s, result)`, in order;
+    /// empty otherwise.
+    pub runs: Vec<(f64, RunResult)>,
 }
 
 /// The network a run steps: plain, owned by a haptic scene (`[tool]`),
@@ -266,7 +311,7 @@ fn simulate(
             model.apply(None);
             let rep = model.cnn.solve_static(&model.options);
             check_state(&model.cnn, 0.0)?;
-            progress.inc();
+            progress.inc()?;
             rec.record(&model, &model.cnn, 0.0, 1.0);
             if let Some(m) = &mesh {
                 out.write("result.vtu", m.render(&model.cnn, None, true).as_bytes())?;
@@ -368,7 +413,7 @@ fn simulate(
                     stats.add(rep);
                 }
                 check_state(engine.cnn(), t)?;
-                progress.inc();
+                progress.inc()?;
                 if s % every == 0 || s == n {
                     rec.record(&model, engine.cnn(), t, first_fraction(&model, t));
                 }
@@ -496,6 +541,9 @@ fn simulate(
         summary,
         probes: rec.series,
         applied: rec.applied,
+        reaction: rec.reaction,
+        tool: rec.tool,
+        runs: Vec::new(),
     })
 }
 
@@ -547,7 +595,7 @@ struct Recorder {
     probes_csv: Csv,
     reaction_csv: Option<Csv>,
     tool_csv: Option<Csv>,
-    tool: Vec<(f64, [f64; 3], bool)>,
+    tool: Vec<ToolSample>,
     series: Vec<ProbeSeries>,
     reaction: Vec<(f64, [f64; 3])>,
     applied: Vec<(f64, f64)>,
@@ -582,7 +630,12 @@ impl Recorder {
                 num(f[2]),
                 u8::from(contact).to_string(),
             ]);
-            self.tool.push((t, f, contact));
+            self.tool.push(ToolSample {
+                t_s: t,
+                center_m: x,
+                force_n: f,
+                contact,
+            });
         }
     }
 
@@ -675,14 +728,14 @@ impl Recorder {
                 .iter()
                 .enumerate()
                 .map(|(a, c)| {
-                    Series::line(*c, self.tool.iter().map(|&(t, f, _)| (t, f[a])).collect())
+                    Series::line(*c, self.tool.iter().map(|s| (s.t_s, s.force_n[a])).collect())
                 })
                 .collect();
             series.push(Series::line(
                 "|f|",
                 self.tool
                     .iter()
-                    .map(|&(t, f, _)| (t, crate::scenario::norm(f)))
+                    .map(|s| (s.t_s, crate::scenario::norm(s.force_n)))
                     .collect(),
             ));
             line_plot(
@@ -702,7 +755,13 @@ impl Recorder {
 
 /// A velocity sweep: one run per velocity in `DIR/v<velocity>/`, and the
 /// combined `sweep.csv`, plots and summary in `DIR`.
-fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Result<Value> {
+fn sweep(
+    sc: &Scenario,
+    velocities: &[f64],
+    out: &OutDir,
+    opts: &Outputs,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult> {
     let started = Instant::now();
     // The elastic answer at the full displacement: a static solve.
     let mut elastic = Model::build(sc)?;
@@ -717,7 +776,7 @@ fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Res
     let full_m = crate::scenario::norm(sc.displacements[0].item.value_m);
 
     let total: u64 = total_steps(sc) * velocities.len() as u64;
-    let mut progress = Progress::new(total);
+    let mut progress = Progress::new(total, stop);
     let mut runs = Vec::new();
     let mut results = Vec::new();
     let mut csv = Csv::new("velocity,t,applied,name,ux,uy,uz");
@@ -821,7 +880,7 @@ fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Res
         .fold(0.0, f64::max);
     let mut solve = first["solve"].clone();
     solve["wall_time_s"] = json!(started.elapsed().as_secs_f64());
-    Ok(json!({
+    let summary = json!({
         "scenario": sc.source.file.display().to_string(),
         "hapticell_version": env!("CARGO_PKG_VERSION"),
         "nodes": first["nodes"],
@@ -843,10 +902,15 @@ fn sweep(sc: &Scenario, velocities: &[f64], out: &OutDir, opts: &Outputs) -> Res
         },
         "runs": runs,
         "files": files,
-    }))
-    .and_then(|s| {
-        out.write("summary.json", pretty(&s).as_bytes())?;
-        Ok(s)
+    });
+    out.write("summary.json", pretty(&summary).as_bytes())?;
+    Ok(RunResult {
+        summary,
+        probes: Vec::new(),
+        applied: Vec::new(),
+        reaction: Vec::new(),
+        tool: Vec::new(),
+        runs: results,
     })
 }
 
