@@ -360,6 +360,44 @@ impl Grid {
         p != 0 && p != 0xff
     }
 
+    /// The boundary faces of the active cubes: each face of an active cube
+    /// whose neighbour across it is inactive, as its four corner nodes
+    /// `(i, j, k)`, counter-clockwise seen from outside (so the normal
+    /// `(c1 - c0) x (c2 - c0)` points out of the body).
+    ///
+    /// ```
+    /// use hapticell_core::{Grid, Material};
+    /// let g = Grid::new_box([0.0; 3], 0.1, [2, 2, 1], Material::liver()).unwrap();
+    /// // 2 x 2 on top and bottom, 2 on each of the 4 sides.
+    /// assert_eq!(g.boundary_faces().len(), 16);
+    /// ```
+    pub fn boundary_faces(&self) -> Vec<[[usize; 3]; 4]> {
+        // (neighbour offset, the face's corners as offsets from the cube's
+        // lowest node), counter-clockwise seen from outside.
+        const FACES: [([isize; 3], [[usize; 3]; 4]); 6] = [
+            ([-1, 0, 0], [[0, 0, 0], [0, 0, 1], [0, 1, 1], [0, 1, 0]]),
+            ([1, 0, 0], [[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 0, 1]]),
+            ([0, -1, 0], [[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]]),
+            ([0, 1, 0], [[0, 1, 0], [0, 1, 1], [1, 1, 1], [1, 1, 0]]),
+            ([0, 0, -1], [[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 0, 0]]),
+            ([0, 0, 1], [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]),
+        ];
+        let mut out = Vec::new();
+        for (c, &on) in self.active.iter().enumerate() {
+            if !on {
+                continue;
+            }
+            let [i, j, k] = self.cube_ijk(c);
+            let (ii, jj, kk) = (i as isize, j as isize, k as isize);
+            for (d, corners) in FACES {
+                if !self.is_active(ii + d[0], jj + d[1], kk + d[2]) {
+                    out.push(corners.map(|o| [i + o[0], j + o[1], k + o[2]]));
+                }
+            }
+        }
+        out
+    }
+
     /// Number of cells (nodes of active cubes).
     pub fn cell_count(&self) -> usize {
         let n = self.nodes();

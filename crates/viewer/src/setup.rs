@@ -157,46 +157,18 @@ impl Setup {
 /// each, with vertices shared at grid nodes (outward winding).
 pub fn cube_boundary(cnn: &Cnn<f64>) -> (Vec<Vec3>, Vec<u32>) {
     let grid = cnn.grid();
-    let [nx, ny, nz] = grid.cubes();
     let mut index = std::collections::HashMap::new();
     let mut pos = Vec::new();
     let mut tri = Vec::new();
-    let mut vertex = |i: usize, j: usize, k: usize, pos: &mut Vec<Vec3>| -> u32 {
-        *index.entry((i, j, k)).or_insert_with(|| {
-            let p = grid.node_position(i, j, k);
-            pos.push(Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32));
-            pos.len() as u32 - 1
-        })
-    };
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                let (ii, jj, kk) = (i as isize, j as isize, k as isize);
-                if !grid.is_active(ii, jj, kk) {
-                    continue;
-                }
-                // (axis, side): neighbour offset and the face's 4 corners
-                // counter-clockwise seen from outside.
-                let faces: [([isize; 3], [[usize; 3]; 4]); 6] = [
-                    ([-1, 0, 0], [[0, 0, 0], [0, 0, 1], [0, 1, 1], [0, 1, 0]]),
-                    ([1, 0, 0], [[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 0, 1]]),
-                    ([0, -1, 0], [[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]]),
-                    ([0, 1, 0], [[0, 1, 0], [0, 1, 1], [1, 1, 1], [1, 1, 0]]),
-                    ([0, 0, -1], [[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 0, 0]]),
-                    ([0, 0, 1], [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]),
-                ];
-                for (d, corners) in faces {
-                    if grid.is_active(ii + d[0], jj + d[1], kk + d[2]) {
-                        continue;
-                    }
-                    let v: Vec<u32> = corners
-                        .iter()
-                        .map(|c| vertex(i + c[0], j + c[1], k + c[2], &mut pos))
-                        .collect();
-                    tri.extend([v[0], v[1], v[2], v[0], v[2], v[3]]);
-                }
-            }
-        }
+    for face in grid.boundary_faces() {
+        let v = face.map(|[i, j, k]| {
+            *index.entry((i, j, k)).or_insert_with(|| {
+                let p = grid.node_position(i, j, k);
+                pos.push(Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32));
+                pos.len() as u32 - 1
+            })
+        });
+        tri.extend([v[0], v[1], v[2], v[0], v[2], v[3]]);
     }
     (pos, tri)
 }
