@@ -56,7 +56,9 @@ create_exception!(
 /// with the message the command line prints (one line, causes after `: `).
 pub(crate) fn py_err(e: anyhow::Error) -> PyErr {
     let msg = hapticell::one_line(&format!("{e:#}"));
-    if e.downcast_ref::<hapticell::scenario::ScenarioError>().is_some() {
+    if e.downcast_ref::<hapticell::scenario::ScenarioError>()
+        .is_some()
+    {
         ScenarioError::new_err(msg)
     } else if e.downcast_ref::<hapticell_mesh::MeshError>().is_some() {
         MeshError::new_err(msg)
@@ -94,7 +96,9 @@ pub(crate) fn interruptible<T: Send>(
                     }
                 }
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    return Err(RunError::new_err("the worker thread ended without a result"));
+                    return Err(RunError::new_err(
+                        "the worker thread ended without a result",
+                    ));
                 }
             }
         }

@@ -62,7 +62,7 @@ pub fn run<'py>(
         let first = text.lines().next().unwrap_or("bad arguments").to_string();
         pyo3::exceptions::PyValueError::new_err(hapticell::one_line(&first))
     })?;
-    let stats = interruptible(py, move |stop| run_with(parsed.args, Stop::Flag(stop)))?
-        .map_err(py_err)?;
+    let stats =
+        interruptible(py, move |stop| run_with(parsed.args, Stop::Flag(stop)))?.map_err(py_err)?;
     json_to_py(py, &stats)
 }

@@ -111,6 +111,9 @@ impl Material {
 pub struct Model {
     pub(crate) cnn: Cnn<f64>,
     pub(crate) surface: Option<SurfaceEmbedding>,
+    /// A cell's place in `cnn.cells()` (the arrays' row), by its padded
+    /// lattice index (`NodeId`).
+    row_of: Vec<u32>,
 }
 
 impl Model {
@@ -131,7 +134,25 @@ impl Model {
     fn from_grid(grid: Grid, surface: Option<SurfaceEmbedding>) -> PyResult<Self> {
         let cnn = Cnn::new(grid, CnnParams::default())
             .map_err(|e| MeshError::new_err(format!("cannot build the model: {e}")))?;
-        Ok(Self { cnn, surface })
+        let len = cnn.cells().map(|n| n.index() + 1).max().unwrap_or(0);
+        let mut row_of = vec![u32::MAX; len];
+        for (row, n) in cnn.cells().enumerate() {
+            row_of[n.index()] = row as u32;
+        }
+        Ok(Self {
+            cnn,
+            surface,
+            row_of,
+        })
+    }
+
+    /// The row (in `node_positions_m`) of the cell at grid node `ijk`.
+    fn row(&self, [i, j, k]: [usize; 3]) -> i64 {
+        let n = self
+            .cnn
+            .node(i, j, k)
+            .expect("a corner of an active cube is a cell");
+        i64::from(self.row_of[n.index()])
     }
 }
 
@@ -206,11 +227,7 @@ impl Model {
     /// each extent must be a whole number of spacings.
     #[staticmethod]
     #[pyo3(name = "box")]
-    fn box_(
-        min_m: &Bound<'_, PyAny>,
-        max_m: &Bound<'_, PyAny>,
-        spacing_m: f64,
-    ) -> PyResult<Self> {
+    fn box_(min_m: &Bound<'_, PyAny>, max_m: &Bound<'_, PyAny>, spacing_m: f64) -> PyResult<Self> {
         check_spacing(spacing_m)?;
         let lo = vec3(min_m, "min_m")?;
         let hi = vec3(max_m, "max_m")?;
@@ -292,11 +309,7 @@ impl Model {
             }
             let [i, j, k] = grid.cube_ijk(c);
             for corner in 0..8 {
-                let n = self
-                    .cnn
-                    .node(i + (corner & 1), j + ((corner >> 1) & 1), k + (corner >> 2))
-                    .expect("a corner of an active cube is a cell");
-                v.push(n.index() as i64);
+                v.push(self.row([i + (corner & 1), j + ((corner >> 1) & 1), k + (corner >> 2)]));
             }
         }
         Array2::from_shape_vec((v.len() / 8, 8), v)
@@ -322,12 +335,9 @@ impl Model {
             ),
             None => {
                 let pos = node_positions(&self.cnn);
-                let id = |[i, j, k]: [usize; 3]| {
-                    self.cnn.node(i, j, k).expect("a face corner is a cell").index() as i64
-                };
                 let mut tri = Vec::new();
                 for f in self.cnn.grid().boundary_faces() {
-                    let q = f.map(id);
+                    let q = f.map(|ijk| self.row(ijk));
                     tri.push([q[0], q[1], q[2]]);
                     tri.push([q[0], q[2], q[3]]);
                 }

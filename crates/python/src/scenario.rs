@@ -72,8 +72,8 @@ impl Scenario {
                 "{name}: a scenario is a dict of sections"
             )));
         }
-        let text = toml::to_string(&value)
-            .map_err(|e| ScenarioError::new_err(format!("{name}: {e}")))?;
+        let text =
+            toml::to_string(&value).map_err(|e| ScenarioError::new_err(format!("{name}: {e}")))?;
         Self::from_toml(text, name, base_dir)
     }
 
@@ -130,9 +130,7 @@ fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
     if let Ok(d) = obj.cast::<PyDict>() {
         let mut t = toml::map::Map::new();
         for (k, v) in d.iter() {
-            let key: String = k
-                .extract()
-                .map_err(|_| bad("a key that is not a string"))?;
+            let key: String = k.extract().map_err(|_| bad("a key that is not a string"))?;
             if v.is_none() {
                 continue;
             }
@@ -278,9 +276,8 @@ impl SimulationResult {
     /// The times of tool.csv `(N,)` (s), or `None` without a `[tool]`.
     #[getter]
     fn tool_times_s<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
-        (!self.result.tool.is_empty()).then(|| {
-            Array1::from_iter(self.result.tool.iter().map(|s| s.t_s)).into_pyarray(py)
-        })
+        (!self.result.tool.is_empty())
+            .then(|| Array1::from_iter(self.result.tool.iter().map(|s| s.t_s)).into_pyarray(py))
     }
 
     /// The tool centre `(N, 3)` (m), or `None` without a `[tool]`.
@@ -301,9 +298,8 @@ impl SimulationResult {
     /// Contact at each row of tool.csv `(N,)`, or `None` without a `[tool]`.
     #[getter]
     fn tool_contact<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<bool>>> {
-        (!self.result.tool.is_empty()).then(|| {
-            Array1::from_iter(self.result.tool.iter().map(|s| s.contact)).into_pyarray(py)
-        })
+        (!self.result.tool.is_empty())
+            .then(|| Array1::from_iter(self.result.tool.iter().map(|s| s.contact)).into_pyarray(py))
     }
 
     /// A velocity sweep's runs as `[(velocity_m_s, SimulationResult)]`;
@@ -312,12 +308,9 @@ impl SimulationResult {
     fn runs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let list = PyList::empty(py);
         for (v, r) in &self.result.runs {
-            let label = r.summary["dir"].as_str().map_or_else(
-                || {
-                    format!("v{v}/")
-                },
-                |d| format!("{d}/"),
-            );
+            let label = r.summary["dir"]
+                .as_str()
+                .map_or_else(|| format!("v{v}/"), |d| format!("{d}/"));
             let sub = SimulationResult::new(clone_result(r), Arc::clone(&self.staging), label);
             list.append((*v, Py::new(py, sub)?))?;
         }

@@ -146,8 +146,8 @@ impl HapticScene {
         }
         cfg.solve.max_iterations = iterations;
         cfg.solve.tolerance = tolerance;
-        let scene = haptics::HapticScene::new(cnn, cfg)
-            .map_err(|e| SceneError::new_err(e.to_string()))?;
+        let scene =
+            haptics::HapticScene::new(cnn, cfg).map_err(|e| SceneError::new_err(e.to_string()))?;
         let engine = match physics_period_ticks {
             0 => return Err(SceneError::new_err("physics_period_ticks: at least 1")),
             1 => Engine::Single(Box::new(scene)),

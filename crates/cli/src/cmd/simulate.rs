@@ -2,8 +2,8 @@
 //! as fast as it goes, with its outputs written to a folder.
 
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -728,7 +728,10 @@ impl Recorder {
                 .iter()
                 .enumerate()
                 .map(|(a, c)| {
-                    Series::line(*c, self.tool.iter().map(|s| (s.t_s, s.force_n[a])).collect())
+                    Series::line(
+                        *c,
+                        self.tool.iter().map(|s| (s.t_s, s.force_n[a])).collect(),
+                    )
                 })
                 .collect();
             series.push(Series::line(
