@@ -188,6 +188,21 @@ impl TriMesh {
         })
     }
 
+    /// The surface's area (units squared).
+    pub fn area(&self) -> f64 {
+        self.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| self.positions[i as usize]);
+                let n = cross(
+                    [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+                    [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+                );
+                0.5 * dot(n, n).sqrt()
+            })
+            .sum()
+    }
+
     /// Signed enclosed volume by the divergence theorem (positive for an
     /// outward-oriented closed surface), in the mesh's units cubed.
     pub fn signed_volume(&self) -> f64 {

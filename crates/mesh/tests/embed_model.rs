@@ -313,8 +313,6 @@ fn materials_per_region() {
 fn phantom_is_a_realistic_closed_liver() {
     let s = phantom::liver_surface();
     s.check_closed().unwrap();
-    assert_eq!(s.positions.len(), 2562);
-    assert_eq!(s.triangles.len(), 5120);
     let b = s.bbox().unwrap();
     for a in 0..3 {
         assert!((b.extent()[a] - phantom::LIVER_SIZE_M[a]).abs() < 1e-9);
@@ -339,7 +337,10 @@ fn phantom_is_a_realistic_closed_liver() {
     assert!(m.islands.islands == 0 || m.islands.dropped);
     let err = (m.model_volume_m3() / v - 1.0).abs();
     assert!(err < 0.05, "{err}");
-    assert_eq!(m.embedding.as_ref().unwrap().vertex_count(), 2562);
+    assert_eq!(
+        m.embedding.as_ref().unwrap().vertex_count(),
+        s.positions.len()
+    );
     assert!(m.to_grid(vec![Material::liver()]).is_ok());
     // Deterministic.
     assert_eq!(phantom::liver_surface(), s);
@@ -350,6 +351,72 @@ fn phantom_is_a_realistic_closed_liver() {
         phantom::try_liver(10.0),
         Ok(_) | Err(MeshError::NoActiveCube { .. })
     ));
+}
+
+/// The phantom's anatomy, measured through point queries: a thin left
+/// lobe and a thick right one, a sharp front edge and a rounded back, the
+/// notch between the lobes in the front edge, a flatter underside.
+#[test]
+fn phantom_has_a_livers_lobes_edges_and_notch() {
+    let solid = ClosedSurface::new(phantom::liver_surface()).unwrap();
+    let [_, sy, sz] = phantom::LIVER_SIZE_M;
+    let dz = 2.5e-4;
+    // The thickness (m) at (x, y) and its top and bottom.
+    let column = |x: f64, y: f64| {
+        let zs: Vec<f64> = (0..=(sz / dz) as usize * 2)
+            .map(|i| -sz + i as f64 * dz)
+            .filter(|&z| solid.contains([x, y, z]))
+            .collect();
+        match (zs.first(), zs.last()) {
+            (Some(lo), Some(hi)) => (zs.len() as f64 * dz, *lo, *hi),
+            _ => (0.0, 0.0, 0.0),
+        }
+    };
+    // The front (-y) and back edges at x: the first and last y with tissue.
+    let edges = |x: f64| {
+        let ys: Vec<f64> = (0..=600)
+            .map(|i| -sy + i as f64 * sy / 300.0)
+            .filter(|&y| column(x, y).0 > 0.0)
+            .collect();
+        (ys[0], ys[ys.len() - 1])
+    };
+    let thickest = |x: f64| {
+        let (f, b) = edges(x);
+        (0..=40)
+            .map(|i| column(x, f + (b - f) * i as f64 / 40.0).0)
+            .fold(0.0, f64::max)
+    };
+    let (right, left) = (thickest(0.03), thickest(-0.07));
+    assert!(
+        right > 0.06 && left < 0.5 * right,
+        "right lobe {right} m, left lobe {left} m thick"
+    );
+    // A sharp front edge and a rounded back: 8 mm in from each edge.
+    let (front, back) = edges(0.03);
+    let (at_front, at_back) = (column(0.03, front + 0.008).0, column(0.03, back - 0.008).0);
+    assert!(
+        at_front < 0.6 * at_back,
+        "8 mm from the front edge {at_front} m, from the back {at_back} m"
+    );
+    // The notch: the front edge lies further back between the lobes.
+    let notch = edges(-0.02).0;
+    assert!(
+        notch > edges(-0.045).0 + 0.005 && notch > edges(0.01).0 + 0.005,
+        "front edge at x = -0.045, -0.02, 0.01: {}, {notch}, {}",
+        edges(-0.045).0,
+        edges(0.01).0
+    );
+    // A convex dome above a flatter underside: the top rises more above
+    // the outline's plane than the bottom falls below it.
+    let y_mid = 0.5 * (front + back) + 0.1 * (back - front);
+    let (_, lo, hi) = column(0.03, y_mid);
+    let (_, lo_edge, hi_edge) = column(0.03, front + 0.004);
+    assert!(
+        hi - hi_edge > 1.5 * (lo_edge - lo),
+        "dome rises {} m, underside falls {} m",
+        hi - hi_edge,
+        lo_edge - lo
+    );
 }
 
 /// The binned point query agrees with the column-by-column grid

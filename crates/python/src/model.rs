@@ -249,7 +249,7 @@ impl Model {
         Self::from_grid(grid, None)
     }
 
-    /// The built-in liver phantom of `hapticell demo` (20 x 15 x 8 cm,
+    /// The built-in liver phantom of `hapticell demo` (22 x 16 x 9 cm,
     /// centred on the origin) at `spacing_m` (m), its surface embedded.
     #[staticmethod]
     #[pyo3(signature = (spacing_m=0.006))]

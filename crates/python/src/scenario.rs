@@ -352,5 +352,6 @@ fn clone_result(r: &RunResult) -> RunResult {
         reaction: r.reaction.clone(),
         tool: r.tool.clone(),
         runs: r.runs.iter().map(|(v, x)| (*v, clone_result(x))).collect(),
+        failure: r.failure.clone(),
     }
 }

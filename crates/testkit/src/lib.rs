@@ -11,6 +11,8 @@
 
 use std::path::PathBuf;
 
+pub mod display;
+
 /// The environment variable that turns a missing data file into a failure.
 pub const REQUIRE_DATA: &str = "HAPTICELL_REQUIRE_DATA";
 

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use eframe::egui::{self, Color32, PointerButton, Sense};
 use eframe::egui_wgpu;
-use egui_plot::{Legend, Line, Plot, PlotPoints};
+use egui_plot::{Line, Plot, PlotPoints};
 use glam::Vec3;
 use hapticell_core::Material;
 
@@ -62,7 +62,8 @@ pub(crate) struct ViewerApp {
     tool_target: Vec3,
     tool_home: Vec3,
     press: (Vec3, Vec3),
-    tool_radius_m: f32,
+    /// The tool's drawn radius: its contact radius (m).
+    drawn_tool_radius_m: f32,
     workspace: (Vec3, Vec3),
     material: Material,
     young_pa: f64,
@@ -114,7 +115,7 @@ impl ViewerApp {
             tool_target: start,
             tool_home: start,
             press: (start, Vec3::from(setup.press_to_m.map(|x| x as f32))),
-            tool_radius_m: setup.tool_radius_m as f32,
+            drawn_tool_radius_m: setup.drawn_tool_radius_m() as f32,
             young_pa: material.young(),
             poisson: material.poisson(),
             material,
@@ -169,7 +170,7 @@ impl ViewerApp {
         self.tool_target = start;
         self.tool_home = start;
         self.press = (start, Vec3::from(setup.press_to_m.map(|x| x as f32)));
-        self.tool_radius_m = setup.tool_radius_m as f32;
+        self.drawn_tool_radius_m = setup.drawn_tool_radius_m() as f32;
         self.material = material;
         self.young_pa = material.young();
         self.poisson = material.poisson();
@@ -271,17 +272,17 @@ impl ViewerApp {
         let tool = Vec3::from(f.tool_m.map(|x| x as f32));
         if tool.is_finite() {
             self.mesh
-                .append_instance(&self.sphere_hi, tool, self.tool_radius_m, TOOL);
+                .append_instance(&self.sphere_hi, tool, self.drawn_tool_radius_m, TOOL);
             let force = Vec3::from(f.force_n.map(|x| x as f32));
             if self.show_arrow && force.is_finite() && force.length() > 1e-4 {
                 let dir = force.normalize();
                 let len = (force.length() * self.arrow_m_per_n).min(0.15);
-                let from = tool + dir * self.tool_radius_m;
+                let from = tool + dir * self.drawn_tool_radius_m;
                 append_arrow(
                     &mut self.mesh,
                     from,
                     from + dir * len,
-                    self.tool_radius_m * 0.15,
+                    self.drawn_tool_radius_m * 0.15,
                     ARROW,
                 );
             }
@@ -617,8 +618,18 @@ impl ViewerApp {
 
     fn plots(&mut self, ui: &mut egui::Ui) {
         let t_end = self.history.back().map_or(0.0, |s| s.t_s);
+        // The window grows with the run up to HISTORY_S, so a short run
+        // fills the plot instead of crowding its right end.
+        let t_start = self
+            .history
+            .front()
+            .map_or(0.0, |s| s.t_s)
+            .max(t_end - HISTORY_S);
         let width = (ui.available_width() - 8.0) / 2.0;
-        let height = ui.available_height().max(170.0);
+        // Below its caption, a plot takes the panel's height that is left
+        // (measured after the caption, so the panel does not grow by a
+        // caption's height every frame).
+        let fill = |ui: &egui::Ui| ui.available_height().max(150.0);
         let pts = |f: &dyn Fn(&Sample) -> f64| -> PlotPoints<'static> {
             let all: Vec<[f64; 2]> = self.history.iter().map(|s| [s.t_s, f(s)]).collect();
             decimate(&all, PLOT_POINTS).into()
@@ -627,19 +638,31 @@ impl ViewerApp {
         let fz = pts(&|s| s.force_n[2]);
         let uz = pts(&|s| s.probe_u_m[2] * 1e3);
         let umag = pts(&|s| s.probe_u_m.iter().map(|x| x * x).sum::<f64>().sqrt() * 1e3);
+        const MAG: Color32 = Color32::from_rgb(255, 200, 40);
+        const FZ: Color32 = Color32::from_rgb(90, 170, 255);
+        const UMAG: Color32 = Color32::from_rgb(120, 230, 140);
+        const UZ: Color32 = Color32::from_rgb(230, 120, 220);
         ui.horizontal(|ui| {
             ui.vertical(|ui| {
-                ui.label("force on the tool (N) against time (s)");
-                time_plot("force", width, height - 20.0, t_end).show(ui, |p| {
-                    p.line(Line::new("|F|", fmag).color(Color32::from_rgb(255, 200, 40)));
-                    p.line(Line::new("Fz", fz).color(Color32::from_rgb(90, 170, 255)));
+                caption(
+                    ui,
+                    "force on the tool (N) against time (s)",
+                    &[("|F|", MAG), ("Fz", FZ)],
+                );
+                time_plot("force", width, fill(ui), t_start, t_end).show(ui, |p| {
+                    p.line(Line::new("|F|", fmag).color(MAG).width(2.5));
+                    p.line(Line::new("Fz", fz).color(FZ).width(1.5));
                 });
             });
             ui.vertical(|ui| {
-                ui.label("probe displacement (mm) against time (s)");
-                time_plot("probe", width, height - 20.0, t_end).show(ui, |p| {
-                    p.line(Line::new("|u|", umag).color(Color32::from_rgb(120, 230, 140)));
-                    p.line(Line::new("uz", uz).color(Color32::from_rgb(230, 120, 220)));
+                caption(
+                    ui,
+                    "probe displacement (mm) against time (s)",
+                    &[("|u|", UMAG), ("uz", UZ)],
+                );
+                time_plot("probe", width, fill(ui), t_start, t_end).show(ui, |p| {
+                    p.line(Line::new("|u|", umag).color(UMAG).width(2.5));
+                    p.line(Line::new("uz", uz).color(UZ).width(1.5));
                 });
             });
         });
@@ -921,15 +944,25 @@ impl eframe::App for ViewerApp {
     }
 }
 
-/// A fixed (no drag, zoom or scroll) plot of the last `HISTORY_S` seconds
-/// up to `t_end` (s), with a legend, y from 0, no background fill.
-fn time_plot(id: &str, width: f32, height: f32, t_end: f64) -> Plot<'_> {
+/// A plot's title with its legend beside it (coloured names), above the
+/// plot, where it covers no data.
+fn caption(ui: &mut egui::Ui, title: &str, series: &[(&str, Color32)]) {
+    ui.horizontal(|ui| {
+        ui.label(title);
+        for &(name, colour) in series {
+            ui.label(egui::RichText::new(format!("\u{2014} {name}")).color(colour));
+        }
+    });
+}
+
+/// A fixed (no drag, zoom or scroll) plot from `t_start` to `t_end` (s),
+/// y from 0, no background fill, no legend inside (see [`caption`]).
+fn time_plot(id: &str, width: f32, height: f32, t_start: f64, t_end: f64) -> Plot<'_> {
     Plot::new(id)
         .width(width)
         .height(height)
-        .legend(Legend::default())
-        .include_x(t_end - HISTORY_S)
-        .include_x(t_end)
+        .include_x(t_start)
+        .include_x(t_end.max(t_start + 1e-3))
         .include_y(0.0)
         .allow_drag(false)
         .allow_zoom(false)

@@ -7,8 +7,10 @@ use hapticell_core::{Cnn, CnnParams, Components, Material, NodeId};
 
 use crate::model::VisualModel;
 
-/// Cube edge of the built-in demo (m), as `hapticell demo`'s default.
-pub const DEMO_SPACING_M: f64 = 0.02;
+/// Cube edge of the viewer's built-in liver (m): fine enough for the press to
+/// show as a dent in the surface, coarse enough for the viewer's
+/// single-rate haptics at 1 kHz.
+pub const DEMO_SPACING_M: f64 = 0.015;
 
 /// A model ready to be opened by the viewer.
 #[derive(Debug, Clone)]
@@ -56,9 +58,9 @@ impl Setup {
     }
 
     /// The built-in demo, as `hapticell demo` sets it up: the phantom liver
-    /// (`hapticell_mesh::phantom`, 20 x 15 x 8 cm, Table 1 material) at
+    /// (`hapticell_mesh::phantom`, 22 x 16 x 9 cm, Table 1 material) at
     /// cube edge `spacing_m`, resting on a table (its lowest layer of cells
-    /// fixed), and a 1 cm tool above the top of the right lobe's centre.
+    /// fixed), and a 1 cm tool above the top of the right lobe's dome.
     /// The scripted press goes 12 mm past first contact.
     pub fn demo_with(spacing_m: f64) -> Result<Self, SetupError> {
         let h = spacing_m;
@@ -87,15 +89,8 @@ impl Setup {
                 cnn.fix(n, Components::ALL, [0.0; 3]);
             }
         }
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for &n in &cells {
-            let p = cnn.position(n);
-            for a in 0..2 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
-        let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+        // The tool above the top of the right lobe's dome.
+        let [cx, cy] = hapticell_mesh::phantom::DOME_XY_M;
         let top = cells
             .iter()
             .map(|&n| (n, cnn.position(n)))
@@ -120,6 +115,14 @@ impl Setup {
             press_to_m: [cx, cy, z_contact - 0.012],
             probe,
         })
+    }
+
+    /// The radius the tool is drawn with (m): its contact radius, the tool's
+    /// plus a node sphere's (half a spacing), so the drawn tool touches the
+    /// drawn surface exactly when the tissue feels it.
+    pub fn drawn_tool_radius_m(&self) -> f64 {
+        hapticell_core::haptics::SceneConfig::new(self.tool_radius_m)
+            .contact_radius_m(self.cnn.grid().spacing_m())
     }
 
     /// The haptic scene the viewer's haptic thread runs for this setup: the

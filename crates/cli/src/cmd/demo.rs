@@ -20,7 +20,7 @@ use super::run::{LiveRun, Loops, Stop, live, make_scene_on, prepare_out_dir};
 /// Options of `hapticell demo`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "The main job on a built-in default: the phantom liver (20 x 15 x 8 cm) resting \
+    long_about = "The main job on a built-in default: the phantom liver (22 x 16 x 9 cm) resting \
 on a table, pressed 6 mm deep by a 1 cm spherical tool and released, in the real-time haptic loop \
 (1000 Hz). Opens the viewer unless --headless (falling back to headless where no display is \
 available); headless, writes stats.json and force.csv to the output folder and prints the stats. \
@@ -182,17 +182,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for &n in &base {
         cnn.fix(n, Components::ALL, [0.0; 3]);
     }
-    // The tool presses the top of the right lobe's centre: the highest cell
-    // within a spacing of the model's x-y centre.
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for n in cnn.cells() {
-        let p = cnn.position(n);
-        for a in 0..2 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+    // The tool presses the top of the right lobe's dome: the highest cell
+    // within a spacing of its x-y point.
+    let [cx, cy] = hapticell_mesh::phantom::DOME_XY_M;
     let z_top = cnn
         .cells()
         .map(|n| cnn.position(n))

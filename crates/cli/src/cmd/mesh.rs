@@ -1,8 +1,10 @@
 //! `hapticell mesh`: the offline mesher. A tetrahedral volume mesh or a
 //! closed surface mesh in, the cubic-cell model out (see docs/mesher.md).
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
+use crate::scenario::extent;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use hapticell_mesh::{
@@ -122,10 +124,18 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         Mesh::Tet(t) => (t.positions.len(), t.tets.len()),
         Mesh::Surface(s) => (s.positions.len(), s.triangles.len()),
     };
-    if let Some(bbox) = mesh.bbox() {
-        let nodes = crate::scenario::memory::lattice_nodes_for_extent(bbox.extent(), args.spacing);
-        crate::scenario::memory::check_fits_machine(nodes, args.spacing)
-            .map_err(anyhow::Error::msg)?;
+    let extent_m = mesh.bbox().map(|b| b.extent());
+    if let Some(e) = extent_m {
+        // What the user is about to voxelize, before it takes time or
+        // memory: its size in the file's units and in metres (on a
+        // terminal at once; always in the report).
+        if std::io::stderr().is_terminal() && !args.json {
+            eprintln!("extent:       {}", extent::describe(e, args.units));
+        }
+        if let Some(w) = extent::units_warning(e, args.units) {
+            eprintln!("warning: {w}");
+        }
+        extent::check_fits(e, args.spacing, args.units).map_err(anyhow::Error::msg)?;
     }
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(1000),
@@ -175,6 +185,15 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
     if let Some(vtk) = &args.vtk {
         write_vtu(vtk, &model)?;
     }
+    let volume = extent::volume_warning(
+        model.model_volume_m3(),
+        model.input_volume_m3,
+        mesh.surface().area(),
+        model.spacing_m,
+    );
+    if let Some(w) = &volume {
+        eprintln!("warning: {w}");
+    }
     if model.islands.islands > 0 {
         eprintln!(
             "note: {} island(s) of {} cube(s) not face-connected to the main body were {}",
@@ -194,6 +213,8 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
             "model_volume": model.model_volume_m3(),
             "input_volume": model.input_volume_m3,
             "spacing": model.spacing_m,
+            "extent_m": extent_m,
+            "units": args.units.name(),
         });
         println!("{v}");
         return Ok(());
@@ -212,6 +233,9 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         },
         args.units
     );
+    if let Some(e) = extent_m {
+        println!("extent:       {}", extent::describe(e, args.units));
+    }
     println!(
         "grid:         {} x {} x {} cubes of {} m, origin ({:.6}, {:.6}, {:.6}) m",
         c[0], c[1], c[2], model.spacing_m, model.origin_m[0], model.origin_m[1], model.origin_m[2]

@@ -516,10 +516,26 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
         runtime::start(run.sim, run.device, cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     let ctl = running.control();
     let tty = !run.quiet && std::io::stderr().is_terminal();
+    // Without a terminal (a log, a pipe): the status as a line every 10 s.
+    let log = !run.quiet && !tty;
+    let started = std::time::Instant::now();
+    let mut last_line = Duration::ZERO;
     while !running.is_finished() {
         std::thread::sleep(Duration::from_millis(100));
         if run.stop.requested() {
             ctl.stop();
+        }
+        if log && started.elapsed() >= last_line + Duration::from_secs(10) {
+            last_line = started.elapsed();
+            let s = running.tool();
+            let f = s.force_n;
+            eprintln!(
+                "progress: t {:.1} s, {} ticks, |f| {:.3} N, overruns {}",
+                s.t_s,
+                s.ticks,
+                (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt(),
+                s.overruns
+            );
         }
         if tty {
             let s = running.tool();
@@ -582,6 +598,32 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
         for (k, x) in run.extra {
             m.insert(k, x);
         }
+    }
+    // The pictures of what the hand felt, from force.csv; a run whose
+    // plots fail still has its numbers.
+    let events: Vec<(f64, &str)> = report
+        .watchdog
+        .events
+        .iter()
+        .map(|e| (e.t_s, e.kind.name()))
+        .collect();
+    let label = ["label", "scenario"]
+        .iter()
+        .find_map(|k| v[*k].as_str())
+        .unwrap_or(if v["demo"].is_null() { "run" } else { "demo" })
+        .to_string();
+    match crate::output::history::run_plots(
+        &run.out.join("force.csv"),
+        report.ticks,
+        &events,
+        &label,
+    ) {
+        Ok(files) => {
+            if let Value::Object(m) = &mut v {
+                m.insert("plots".into(), json!(files));
+            }
+        }
+        Err(e) => eprintln!("warning: no plots: {}", crate::one_line(&format!("{e:#}"))),
     }
     runtime::write_json_atomic(&run.out.join("stats.json"), &v)
         .map_err(|e| anyhow::anyhow!("{e}"))?;

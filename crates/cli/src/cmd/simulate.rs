@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig, TwoRateScene};
-use hapticell_core::{Cnn, SolveReport};
+use hapticell_core::{Cnn, NodeId, SolveReport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{Value, json};
 
-use crate::output::plot::{Labels, Series, line_plot};
+use crate::output::plot::{Annotations, Labels, Series, line_plot, plot};
 use crate::output::vtk::{VtkMesh, pvd};
 use crate::output::{Csv, OutDir, num};
 use crate::scenario::build::Model;
@@ -111,6 +111,9 @@ pub fn simulate_into(
             let r = simulate(sc, model, out, opts, &mut progress)?;
             progress.finish();
             out.write("summary.json", pretty(&r.summary).as_bytes())?;
+            if let Some(why) = &r.failure {
+                bail!("{why} (the unconverged state is in {})", out.root.display());
+            }
             Ok(r)
         }
         Some(vs) => sweep(sc, vs, out, opts, stop),
@@ -149,8 +152,15 @@ fn print_summary(dir: &Path, s: &Value) {
             s["runs"].as_array().map_or(0, |r| r.len())
         ),
     };
+    let when = match s["max_displacement_at"]["t"].as_f64() {
+        Some(t) if solve["kind"] == "dynamic" => format!(
+            " at t = {t:.4} s (final {:.4e} m)",
+            s["final_max_displacement"].as_f64().unwrap_or(f64::NAN)
+        ),
+        _ => String::new(),
+    };
     println!(
-        "{}: {} nodes, {} cells; {}; max displacement {:.4e} m; {:.2} s",
+        "{}: {} nodes, {} cells; {}; max displacement {:.4e} m{when}; {:.2} s",
         dir.display(),
         s["nodes"],
         s["cells"],
@@ -169,14 +179,21 @@ pub struct Outputs {
     pub plots: bool,
 }
 
-/// A progress bar on standard error, shown only when it is a terminal and
-/// the run has taken more than a second; and the check of a stop request.
+/// Progress on standard error once the run has taken more than a second:
+/// a bar on a terminal, otherwise (a log, a pipe) a line every 10% or
+/// 10 s; and the check of a stop request.
 struct Progress<'a> {
     bar: ProgressBar,
     start: Instant,
     shown: bool,
     enabled: bool,
     stop: Option<&'a AtomicBool>,
+    /// Without a terminal: steps done, of `total`, the last line's tenth
+    /// and time.
+    done: u64,
+    total: u64,
+    line_tenth: u64,
+    line_at: Duration,
 }
 
 impl<'a> Progress<'a> {
@@ -195,6 +212,10 @@ impl<'a> Progress<'a> {
             shown: false,
             enabled: std::io::stderr().is_terminal(),
             stop,
+            done: 0,
+            total: total.max(1),
+            line_tenth: 0,
+            line_at: Duration::ZERO,
         }
     }
     /// One step done; an error if a stop was asked for.
@@ -204,9 +225,29 @@ impl<'a> Progress<'a> {
             bail!("interrupted");
         }
         self.bar.inc(1);
-        if self.enabled && !self.shown && self.start.elapsed() > Duration::from_secs(1) {
-            self.bar.set_draw_target(ProgressDrawTarget::stderr());
-            self.shown = true;
+        self.done += 1;
+        let elapsed = self.start.elapsed();
+        if elapsed <= Duration::from_secs(1) {
+            return Ok(());
+        }
+        if self.enabled {
+            if !self.shown {
+                self.bar.set_draw_target(ProgressDrawTarget::stderr());
+                self.shown = true;
+            }
+        } else {
+            let tenth = self.done * 10 / self.total;
+            if tenth > self.line_tenth || elapsed >= self.line_at + Duration::from_secs(10) {
+                self.line_tenth = tenth;
+                self.line_at = elapsed;
+                eprintln!(
+                    "progress: {}% ({} of {} steps, {:.1} s)",
+                    self.done * 100 / self.total,
+                    self.done,
+                    self.total,
+                    elapsed.as_secs_f64()
+                );
+            }
         }
         Ok(())
     }
@@ -264,6 +305,90 @@ pub struct RunResult {
     /// A velocity sweep's runs, `(velocity m/s, result)`, in order;
     /// empty otherwise.
     pub runs: Vec<(f64, RunResult)>,
+    /// Why the run's answer is not one (a static solve that did not
+    /// converge), in words; its files are still written.
+    pub failure: Option<String>,
+}
+
+/// The largest displacement of a run so far: its magnitude (m), when (s)
+/// and where.
+#[derive(Debug, Clone, Copy)]
+struct Peak {
+    u_m: f64,
+    t_s: f64,
+    node: Option<NodeId>,
+}
+
+impl Peak {
+    fn new() -> Self {
+        Self {
+            u_m: 0.0,
+            t_s: 0.0,
+            node: None,
+        }
+    }
+    /// Takes the state at `t_s` into account.
+    fn see(&mut self, cnn: &Cnn<f64>, t_s: f64) {
+        for n in cnn.cells() {
+            let u = cnn.displacement(n);
+            let m = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+            if m > self.u_m {
+                *self = Self {
+                    u_m: m,
+                    t_s,
+                    node: Some(n),
+                };
+            }
+        }
+    }
+    fn json(&self, cnn: &Cnn<f64>) -> Value {
+        match self.node {
+            Some(n) => json!({"t": self.t_s, "node": cnn.position(n), "node_index": cnn.ijk(n)}),
+            None => Value::Null,
+        }
+    }
+}
+
+/// Why a static solve did not converge, in words, with what to do.
+fn static_failure(model: &Model, sc: &Scenario, rep: &SolveReport) -> String {
+    let cnn = &model.cnn;
+    let mut held = [false; 3];
+    for &n in model.fixed_nodes.iter().chain(&model.driven) {
+        let c = cnn.fixed(n);
+        for (a, h) in held.iter_mut().enumerate() {
+            *h |= c.has(a);
+        }
+    }
+    let free: Vec<&str> = ["x", "y", "z"]
+        .iter()
+        .zip(held)
+        .filter(|(_, h)| !h)
+        .map(|(a, _)| *a)
+        .collect();
+    let cause = if model.fixed_nodes.is_empty() && model.driven.is_empty() {
+        "the body is not held: nothing stops it moving as a whole under the loads; add a [[fixed]] support (or a [[displacement]])".to_string()
+    } else if !free.is_empty() {
+        format!(
+            "the body is free to move along {}: no support or displacement holds that component; add a [[fixed]] region with it",
+            free.join(" and ")
+        )
+    } else if sc.tolerance < 100.0 * f64::EPSILON {
+        format!(
+            "the tolerance {:.1e} is below what double precision can reach; use 1e-12 or more",
+            sc.tolerance
+        )
+    } else if rep.iterations >= model.options.max_iterations {
+        format!(
+            "it needs more than max_iterations = {} iterations; raise [solve] max_iterations or the tolerance",
+            model.options.max_iterations
+        )
+    } else {
+        "the solver stalled; check that the loads and supports are balanced and the material is sound".into()
+    };
+    format!(
+        "the static solve did not converge (relative residual {:.3e} after {} iterations, tolerance {:.1e}): {cause}",
+        rep.relative_residual, rep.iterations, sc.tolerance
+    )
 }
 
 /// The network a run steps: plain, owned by a haptic scene (`[tool]`),
@@ -304,6 +429,8 @@ fn simulate(
     let mesh = opts.vtk.then(|| VtkMesh::new(&model.cnn));
     let mut rec = Recorder::new(&model, sc.tool.is_some());
     let mut files: Vec<String> = Vec::new();
+    let mut peak = Peak::new();
+    let mut failure = None;
     let solve_json;
     let mut tool_json = None;
     let engine = match sc.solve {
@@ -312,6 +439,13 @@ fn simulate(
             let rep = model.cnn.solve_static(&model.options);
             check_state(&model.cnn, 0.0)?;
             progress.inc()?;
+            peak.see(&model.cnn, 0.0);
+            if !rep.converged {
+                failure = Some(static_failure(&model, sc, &rep));
+            }
+            if rep.saturated > 0 {
+                warn_saturated(&model.cnn, rep.saturated as u64, "the solve");
+            }
             rec.record(&model, &model.cnn, 0.0, 1.0);
             if let Some(m) = &mesh {
                 out.write("result.vtu", m.render(&model.cnn, None, true).as_bytes())?;
@@ -327,12 +461,6 @@ fn simulate(
                 "method": method_name(sc),
                 "wall_time_s": started.elapsed().as_secs_f64(),
             });
-            if !rep.converged {
-                eprintln!(
-                    "warning: the static solve stopped at relative residual {:.3e} after {} iterations (tolerance {:.1e})",
-                    rep.relative_residual, rep.iterations, sc.tolerance
-                );
-            }
             Engine::Plain(Box::new(model.cnn.clone()))
         }
         Solve::Dynamic {
@@ -413,6 +541,7 @@ fn simulate(
                     stats.add(rep);
                 }
                 check_state(engine.cnn(), t)?;
+                peak.see(engine.cnn(), t);
                 progress.inc()?;
                 if s % every == 0 || s == n {
                     rec.record(&model, engine.cnn(), t, first_fraction(&model, t));
@@ -433,6 +562,9 @@ fn simulate(
                     files.push("result.pvd".into());
                     files.extend(frames.iter().map(|f| f.1.clone()));
                 }
+            }
+            if stats.saturated > 0 {
+                warn_saturated(engine.cnn(), stats.saturated, "the run");
             }
             if stats.unconverged > 0 {
                 eprintln!(
@@ -493,7 +625,7 @@ fn simulate(
         files.push("tool.csv".into());
     }
     if opts.plots {
-        files.extend(rec.plots(out, matches!(sc.solve, Solve::Static))?);
+        files.extend(rec.plots(out, &model, sc)?);
     }
     let mut files_sorted = vec!["summary.json".to_string()];
     files_sorted.extend(files);
@@ -526,7 +658,9 @@ fn simulate(
         "materials": cnn.grid().materials().len(),
         "solve": solve_json,
         "probes": probes,
-        "max_displacement": cnn.max_displacement_m(),
+        "max_displacement": peak.u_m,
+        "max_displacement_at": peak.json(cnn),
+        "final_max_displacement": cnn.max_displacement_m(),
         "fixed_nodes": model.fixed_nodes.len(),
         "driven_nodes": model.driven.len(),
         "files": files_sorted,
@@ -544,7 +678,17 @@ fn simulate(
         reaction: rec.reaction,
         tool: rec.tool,
         runs: Vec::new(),
+        failure,
     })
+}
+
+/// The network's output saturated (`|u| = s` on some component): the
+/// answer is clipped there.
+fn warn_saturated(cnn: &Cnn<f64>, count: u64, what: &str) {
+    eprintln!(
+        "warning: {what} reached the network's displacement limit ({} m, [model] displacement_scale) {count} time(s): the displacement is clipped there; raise displacement_scale",
+        cnn.displacement_scale_m()
+    );
 }
 
 fn method_name(sc: &Scenario) -> &'static str {
@@ -654,32 +798,48 @@ impl Recorder {
         self.applied.push((t, fraction));
     }
 
-    fn plots(&self, out: &OutDir, is_static: bool) -> Result<Vec<String>> {
+    fn plots(&self, out: &OutDir, model: &Model, sc: &Scenario) -> Result<Vec<String>> {
+        let is_static = matches!(sc.solve, Solve::Static);
+        let run = run_name(sc);
         let mut files = Vec::new();
         if !self.series.is_empty() {
             let mut series = Vec::new();
             if is_static {
+                // A profile: the probes in file order along their arc
+                // length, each component a line through the named points.
+                let mut arc = vec![0.0];
+                for w in model.probes.windows(2) {
+                    let d = crate::scenario::norm(std::array::from_fn(|a| {
+                        w[1].node_m[a] - w[0].node_m[a]
+                    }));
+                    arc.push(arc.last().copied().unwrap_or(0.0) + d);
+                }
+                let mm = 1e3;
                 for (a, name) in ["ux", "uy", "uz"].iter().enumerate() {
                     series.push(Series {
                         label: (*name).into(),
                         points: self
                             .series
                             .iter()
-                            .enumerate()
-                            .map(|(i, s)| (i as f64, s.1[0].1[a]))
+                            .zip(&arc)
+                            .map(|(s, &x)| (x * mm, s.1[0].1[a] * mm))
                             .collect(),
-                        markers_only: true,
-                        dashed: false,
+                        markers: true,
+                        point_names: if a == 2 {
+                            self.series.iter().map(|s| s.0.clone()).collect()
+                        } else {
+                            Vec::new()
+                        },
+                        ..Series::default()
                     });
                 }
-                let names: Vec<&str> = self.series.iter().map(|s| s.0.as_str()).collect();
-                let title = format!("probe displacements (static): {}", names.join(", "));
+                let title = format!("probe displacements, static: {run}");
                 line_plot(
                     &out.path("probes.png"),
                     &Labels {
                         title: &title,
-                        x: "probe (index, in file order)",
-                        y: "displacement (m)",
+                        x: "distance along the probes, in file order (mm)",
+                        y: "displacement (mm)",
                     },
                     &series,
                 )?;
@@ -688,16 +848,17 @@ impl Recorder {
                     for (a, c) in ["ux", "uy", "uz"].iter().enumerate() {
                         series.push(Series::line(
                             format!("{name} {c}"),
-                            pts.iter().map(|&(t, u)| (t, u[a])).collect(),
+                            pts.iter().map(|&(t, u)| (t, u[a] * 1e3)).collect(),
                         ));
                     }
                 }
+                let title = format!("probe displacements: {run}");
                 line_plot(
                     &out.path("probes.png"),
                     &Labels {
-                        title: "probe displacements",
+                        title: &title,
                         x: "time (s)",
-                        y: "displacement (m)",
+                        y: "displacement (mm)",
                     },
                     &series,
                 )?;
@@ -712,14 +873,30 @@ impl Recorder {
                     Series::line(*c, self.reaction.iter().map(|&(t, f)| (t, f[a])).collect())
                 })
                 .collect();
-            line_plot(
+            // A drive's speed changes at once where it starts and stops:
+            // the nodes' inertia answers with a one-step spike there.
+            let mut notes = Annotations::default();
+            for d in &model.drives {
+                if let Some(v) = d.disp.velocity_m_s.filter(|v| *v > 0.0) {
+                    let stop = d.disp.start_s + crate::scenario::norm(d.disp.value_m) / v;
+                    notes.marks.push((d.disp.start_s, "speed step".into()));
+                    notes.marks.push((stop, "speed step".into()));
+                }
+            }
+            let title = if notes.marks.is_empty() {
+                format!("reaction on the driven nodes: {run}")
+            } else {
+                format!("reaction on the driven nodes (spikes: inertia at the speed steps): {run}")
+            };
+            plot(
                 &out.path("reaction.png"),
                 &Labels {
-                    title: "total reaction force on the driven nodes",
+                    title: &title,
                     x: "time (s)",
                     y: "force (N)",
                 },
                 &series,
+                &notes,
             )?;
             files.push("reaction.png".into());
         }
@@ -734,25 +911,71 @@ impl Recorder {
                     )
                 })
                 .collect();
-            series.push(Series::line(
-                "|f|",
+            // Dashed over the components, so |F| and an fz equal to it are
+            // both seen.
+            series.push(Series::dashed(
+                "|F|",
                 self.tool
                     .iter()
                     .map(|s| (s.t_s, crate::scenario::norm(s.force_n)))
                     .collect(),
             ));
-            line_plot(
+            let notes = Annotations {
+                spans: contact_spans(self.tool.iter().map(|s| (s.t_s, s.contact))),
+                span_label: "contact".into(),
+                marks: Vec::new(),
+            };
+            let title = format!("force on the tool after the force pipeline: {run}");
+            plot(
                 &out.path("tool.png"),
                 &Labels {
-                    title: "force on the tool after the force pipeline",
+                    title: &title,
                     x: "time (s)",
                     y: "force (N)",
                 },
                 &series,
+                &notes,
             )?;
             files.push("tool.png".into());
         }
         Ok(files)
+    }
+}
+
+/// The intervals `(t0, t1)` (s) where `contact` holds, from samples in
+/// time order.
+pub fn contact_spans(samples: impl Iterator<Item = (f64, bool)>) -> Vec<(f64, f64)> {
+    let mut spans = Vec::new();
+    let mut start = None;
+    let mut last = 0.0;
+    for (t, c) in samples {
+        match (c, start) {
+            (true, None) => start = Some(t),
+            (false, Some(t0)) => {
+                spans.push((t0, t));
+                start = None;
+            }
+            _ => {}
+        }
+        last = t;
+    }
+    if let Some(t0) = start {
+        spans.push((t0, last));
+    }
+    spans
+}
+
+/// Which run a plot is of: the scenario's file name, and the drive's
+/// velocity when it has one.
+fn run_name(sc: &Scenario) -> String {
+    let file = sc
+        .source
+        .file
+        .file_name()
+        .map_or_else(|| "scenario".into(), |f| f.to_string_lossy().into_owned());
+    match sc.displacements.first().and_then(|d| d.item.velocity_m_s) {
+        Some(v) => format!("{file}, v = {v} m/s"),
+        None => file,
     }
 }
 
@@ -850,12 +1073,10 @@ fn sweep(
                     )
                 })
                 .collect();
-            vs_d.push(Series {
-                label: "elastic (static)".into(),
-                points: vec![(0.0, 0.0), (full_m, elastic_u[pi][2])],
-                markers_only: false,
-                dashed: true,
-            });
+            vs_d.push(Series::dashed(
+                "elastic (static)",
+                vec![(0.0, 0.0), (full_m, elastic_u[pi][2])],
+            ));
             let title = format!("probe {name}: uz against the applied displacement");
             let f2 = format!("sweep_{name}_vs_applied.png");
             line_plot(
@@ -914,6 +1135,7 @@ fn sweep(
         reaction: Vec::new(),
         tool: Vec::new(),
         runs: results,
+        failure: None,
     })
 }
 

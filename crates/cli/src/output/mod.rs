@@ -1,6 +1,7 @@
 //! What `simulate` writes: the output folder, atomic file writes, CSV
 //! tables, VTK files and PNG plots.
 
+pub mod history;
 pub mod plot;
 pub mod vtk;
 

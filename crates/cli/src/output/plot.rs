@@ -53,7 +53,7 @@ fn tick(v: f64, span: f64) -> String {
 }
 
 /// One curve.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Series {
     /// Legend text.
     pub label: String,
@@ -61,8 +61,12 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
     /// Draw markers only, no line.
     pub markers_only: bool,
-    /// Draw dashed (a reference curve).
+    /// Draw a marker at each point as well as the line.
+    pub markers: bool,
+    /// Draw dashed (a reference curve, or one drawn over another).
     pub dashed: bool,
+    /// A name written beside each point (empty: none).
+    pub point_names: Vec<String>,
 }
 
 impl Series {
@@ -71,8 +75,14 @@ impl Series {
         Self {
             label: label.into(),
             points,
-            markers_only: false,
-            dashed: false,
+            ..Self::default()
+        }
+    }
+    /// A dashed line.
+    pub fn dashed(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            dashed: true,
+            ..Self::line(label, points)
         }
     }
 }
@@ -86,6 +96,18 @@ pub struct Labels<'a> {
     pub x: &'a str,
     /// y axis (with unit).
     pub y: &'a str,
+}
+
+/// What a plot shows besides its curves: shaded x intervals (contact) and
+/// marked x positions (events).
+#[derive(Debug, Clone, Default)]
+pub struct Annotations {
+    /// Shaded `(x0, x1)` intervals and their legend text.
+    pub spans: Vec<(f64, f64)>,
+    /// The legend text of the shaded intervals.
+    pub span_label: String,
+    /// Vertical lines at `x` with a short text.
+    pub marks: Vec<(f64, String)>,
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -105,18 +127,35 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// Draws `series` into a 900 x 560 PNG at `path` (written atomically).
+/// Width of the legend column right of the data (pixels).
+const LEGEND_W: u32 = 170;
+
+/// Draws `series` into a 960 x 560 PNG at `path` (written atomically), the
+/// legend in a column right of the data.
 pub fn line_plot(path: &Path, labels: &Labels<'_>, series: &[Series]) -> Result<()> {
+    plot(path, labels, series, &Annotations::default())
+}
+
+/// [`line_plot`] with shaded intervals and marked events.
+pub fn plot(
+    path: &Path,
+    labels: &Labels<'_>,
+    series: &[Series],
+    notes: &Annotations,
+) -> Result<()> {
     register_font();
     let (x0, x1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
     let (y0, y1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
-    let y_span = y1 - y0;
+    let (x_span, y_span) = (x1 - x0, y1 - y0);
     atomic_with(path, |tmp| {
-        let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
+        let root = BitMapBackend::new(tmp, (960, 560)).into_drawing_area();
         let e = |e: &dyn std::fmt::Display| anyhow!("plotting failed: {e}");
         root.fill(&WHITE).map_err(|x| e(&x))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(labels.title, ("sans-serif", 22))
+        let root = root
+            .titled(labels.title, ("sans-serif", 22))
+            .map_err(|x| e(&x))?;
+        let (area, legend) = root.split_horizontally(960 - LEGEND_W);
+        let mut chart = ChartBuilder::on(&area)
             .margin(14)
             .x_label_area_size(48)
             .y_label_area_size(86)
@@ -128,38 +167,110 @@ pub fn line_plot(path: &Path, labels: &Labels<'_>, series: &[Series]) -> Result<
             .y_desc(labels.y)
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
+            .x_label_formatter(&|v| tick(*v, x_span))
             .y_label_formatter(&|v| tick(*v, y_span))
             .draw()
             .map_err(|x| e(&x))?;
+        let shade = RGBColor(255, 200, 120).mix(0.35);
+        chart
+            .draw_series(
+                notes
+                    .spans
+                    .iter()
+                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], shade.filled())),
+            )
+            .map_err(|x| e(&x))?;
+        for (x, text) in &notes.marks {
+            let grey = RGBColor(120, 120, 120);
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(*x, y0), (*x, y1)],
+                    grey.stroke_width(1),
+                )))
+                .map_err(|x| e(&x))?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    text.clone(),
+                    (*x, y1 - 0.04 * y_span),
+                    ("sans-serif", 13).into_font().color(&grey),
+                )))
+                .map_err(|x| e(&x))?;
+        }
         for (i, s) in series.iter().enumerate() {
             let color = COLORS[i % COLORS.len()].to_rgba();
             let style = ShapeStyle::from(color).stroke_width(2);
-            let anno = if s.markers_only {
+            if s.markers_only || s.markers {
                 chart
                     .draw_series(s.points.iter().map(|&p| Circle::new(p, 5, style.filled())))
-                    .map_err(|x| e(&x))?
-            } else if s.dashed {
+                    .map_err(|x| e(&x))?;
+            }
+            if s.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(s.points.iter().copied(), 8, 6, style))
-                    .map_err(|x| e(&x))?
-            } else {
+                    .map_err(|x| e(&x))?;
+            } else if !s.markers_only {
                 chart
                     .draw_series(LineSeries::new(s.points.iter().copied(), style))
-                    .map_err(|x| e(&x))?
-            };
-            anno.label(s.label.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3))
-            });
+                    .map_err(|x| e(&x))?;
+            }
+            for (p, name) in s.points.iter().zip(&s.point_names) {
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        name.clone(),
+                        (p.0 + 0.01 * x_span, p.1 + 0.02 * y_span),
+                        ("sans-serif", 13).into_font().color(&color),
+                    )))
+                    .map_err(|x| e(&x))?;
+            }
         }
-        if series.len() > 1 || series.iter().any(|s| !s.label.is_empty()) {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 15))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
+        // The legend, right of the data, never over it.
+        let mut y = 40;
+        let mut entry = |draw: &dyn Fn(i32) -> Result<()>, text: &str| -> Result<()> {
+            draw(y)?;
+            legend
+                .draw(&Text::new(
+                    text.to_string(),
+                    (34, y - 8),
+                    ("sans-serif", 15).into_font(),
+                ))
                 .map_err(|x| e(&x))?;
+            y += 24;
+            Ok(())
+        };
+        for (i, s) in series
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.label.is_empty())
+        {
+            let color = COLORS[i % COLORS.len()].to_rgba();
+            let dashed = s.dashed;
+            entry(
+                &|y| {
+                    let pts = if dashed {
+                        vec![(4, y), (12, y), (16, y), (24, y)]
+                    } else {
+                        vec![(4, y), (28, y)]
+                    };
+                    for seg in pts.chunks(2) {
+                        legend
+                            .draw(&PathElement::new(seg.to_vec(), color.stroke_width(3)))
+                            .map_err(|x| e(&x))?;
+                    }
+                    Ok(())
+                },
+                &s.label,
+            )?;
+        }
+        if !notes.spans.is_empty() {
+            entry(
+                &|y| {
+                    legend
+                        .draw(&Rectangle::new([(4, y - 7), (28, y + 7)], shade.filled()))
+                        .map_err(|x| e(&x))?;
+                    Ok(())
+                },
+                &notes.span_label,
+            )?;
         }
         root.present().map_err(|x| e(&x))?;
         Ok(())

@@ -330,9 +330,17 @@ fn mesh_grid(
         mesh.scale(scale);
     }
     if let Some(bbox) = mesh.bbox() {
-        let nodes = super::memory::lattice_nodes_for_extent(bbox.extent(), sc.spacing_m);
-        super::memory::check_fits_machine(nodes, sc.spacing_m)
-            .map_err(|e| sc.source.error(&key, e))?;
+        let e = bbox.extent();
+        eprintln!(
+            "note: {}: {} after units = \"{}\" and scale {scale}",
+            path.display(),
+            super::extent::describe(e, units),
+            units.name()
+        );
+        if let Some(w) = super::extent::units_warning(e, units) {
+            eprintln!("warning: {}: {w}", path.display());
+        }
+        super::extent::check_fits(e, sc.spacing_m, units).map_err(|e| sc.source.error(&key, e))?;
     }
     let mut model = hapticell_mesh::voxelize_mesh(&mesh, sc.spacing_m, &opts).map_err(cannot)?;
     model.embed_surface(&mesh.surface()).map_err(cannot)?;

@@ -12,6 +12,7 @@
 
 pub mod build;
 pub mod error;
+pub mod extent;
 pub mod memory;
 pub mod raw;
 

@@ -180,6 +180,22 @@ impl SceneConfig {
     }
 }
 
+impl SceneConfig {
+    /// The node sphere radius on a grid of spacing `spacing_m` (m):
+    /// [`SceneConfig::node_radius_m`], or half a spacing.
+    pub fn node_radius_or_default(&self, spacing_m: f64) -> f64 {
+        self.node_radius_m.unwrap_or(0.5 * spacing_m)
+    }
+
+    /// The contact radius `r_t + r_n` (m) on a grid of spacing `spacing_m`:
+    /// a cell is touched when its centre comes this close to the tool's
+    /// (eq. 19). A view draws the tool at this radius so that it touches
+    /// the drawn surface when the tissue feels it.
+    pub fn contact_radius_m(&self, spacing_m: f64) -> f64 {
+        self.tool_radius_m + self.node_radius_or_default(spacing_m)
+    }
+}
+
 impl Default for SceneConfig {
     /// [`SceneConfig::new`] with a 1 cm tool.
     fn default() -> Self {
@@ -326,7 +342,7 @@ impl<T: Real> HapticScene<T> {
                     why: "must be a non-negative finite number",
                 });
             }
-            None => 0.5 * h,
+            None => config.node_radius_or_default(h),
         };
         config.device.validate()?;
         config.pipeline.validate().map_err(SceneError::Pipeline)?;
