@@ -109,8 +109,13 @@ impl ViewerApp {
         let (visual, session, material) = open(&setup, opts.rate_hz)?;
         let (lo, hi) = visual.bounds_m;
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
+        let mut camera = OrbitCamera::framing(lo, hi);
+        if let Some([yaw, pitch]) = opts.view_deg {
+            camera.yaw_rad = yaw.to_radians();
+            camera.pitch_rad = pitch.to_radians().clamp(-1.55, 1.55);
+        }
         Ok(Self {
-            camera: OrbitCamera::framing(lo, hi),
+            camera,
             workspace: workspace(lo, hi, &setup),
             tool_target: start,
             tool_home: start,

@@ -70,6 +70,9 @@ pub struct ViewerOptions {
     /// Wait for the display's vertical sync before presenting (`false`:
     /// present at once, as fast as frames are drawn).
     pub vsync: bool,
+    /// The camera's yaw and pitch (degrees) about the model, instead of
+    /// the default view from the front and above (-90, 35).
+    pub view_deg: Option<[f32; 2]>,
 }
 
 impl Default for ViewerOptions {
@@ -86,6 +89,7 @@ impl Default for ViewerOptions {
             window_size: [1280.0, 800.0],
             msaa_samples: 1,
             vsync: true,
+            view_deg: None,
         }
     }
 }

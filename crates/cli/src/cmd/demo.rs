@@ -51,7 +51,7 @@ pub struct DemoArgs {
     #[arg(long)]
     pub force: bool,
 
-    /// Cube edge of the phantom (m); the default 6 mm gives 7,118 nodes,
+    /// Cube edge of the phantom (m); the default 6 mm gives 7,079 nodes,
     /// for the two loops (with --single-rate use 0.02: 302 nodes).
     #[arg(
         long,

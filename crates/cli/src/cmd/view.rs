@@ -40,6 +40,10 @@ pub struct ViewArgs {
     /// Present without waiting for vertical sync (draw as fast as possible).
     #[arg(long)]
     pub no_vsync: bool,
+    /// The camera's direction, YAW,PITCH in degrees (default -90,35: from
+    /// the front, 35 degrees above; -90,8 looks along the surface).
+    #[arg(long, value_name = "YAW,PITCH", allow_hyphen_values = true)]
+    pub view: Option<String>,
 }
 
 /// Runs `hapticell view`.
@@ -60,6 +64,19 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
     if ![1, 2, 4].contains(&args.msaa) {
         anyhow::bail!("--msaa {}: use 1, 2 or 4", args.msaa);
     }
+    let view_deg = match &args.view {
+        None => None,
+        Some(v) => Some(
+            v.split_once(',')
+                .and_then(|(a, b)| {
+                    Some([a.trim().parse::<f32>().ok()?, b.trim().parse::<f32>().ok()?])
+                })
+                .filter(|[y, p]| y.is_finite() && (-90.0..=90.0).contains(p))
+                .with_context(|| {
+                    format!("--view {v:?}: expected YAW,PITCH in degrees, pitch -90 to 90")
+                })?,
+        ),
+    };
     // A scenario is loaded and checked before any window opens, so a bad
     // file is a one-line error and a non-zero exit.
     let setup = match &args.scenario {
@@ -77,6 +94,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         window_size: [w, h],
         msaa_samples: args.msaa,
         vsync: !args.no_vsync,
+        view_deg,
         ..Default::default()
     };
     let loader: hapticell_viewer::Loader = std::sync::Arc::new(scenario_setup);

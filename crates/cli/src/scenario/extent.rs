@@ -72,7 +72,15 @@ pub fn units_warning(extent_m: [f64; 3], units: Units) -> Option<String> {
 /// saying what the spacing and units imply and the likely fix.
 pub fn check_fits(extent_m: [f64; 3], spacing_m: f64, units: Units) -> Result<(), String> {
     let nodes = memory::lattice_nodes_for_extent(extent_m, spacing_m);
-    memory::check_fits_machine(nodes, spacing_m).map_err(|e| {
+    let limit = hapticell_core::grid::MAX_LATTICE_NODES as u128;
+    let fits = if nodes > limit {
+        Err(format!(
+            "spacing {spacing_m} m needs about {nodes} lattice nodes, more than the engine's limit of {limit}; use a larger spacing"
+        ))
+    } else {
+        memory::check_fits_machine(nodes, spacing_m)
+    };
+    fits.map_err(|e| {
         let fix = match likely_units(extent_m, units) {
             Some(u) => format!(
                 "; the mesh is {:.4} m across with units {}: is the file in {}? (--units {})",
