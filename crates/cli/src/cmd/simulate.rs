@@ -13,6 +13,7 @@ use hapticell_core::{Cnn, NodeId, SolveReport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{Value, json};
 
+use crate::output::history::{ForceSample, force_plot};
 use crate::output::plot::{Annotations, Labels, Series, line_plot, plot};
 use crate::output::vtk::{VtkMesh, pvd};
 use crate::output::{Csv, OutDir, num};
@@ -901,68 +902,17 @@ impl Recorder {
             files.push("reaction.png".into());
         }
         if !self.tool.is_empty() {
-            let mut series: Vec<Series> = ["fx", "fy", "fz"]
+            let samples: Vec<ForceSample> = self
+                .tool
                 .iter()
-                .enumerate()
-                .map(|(a, c)| {
-                    Series::line(
-                        *c,
-                        self.tool.iter().map(|s| (s.t_s, s.force_n[a])).collect(),
-                    )
-                })
+                .map(|s| (s.t_s, s.force_n, s.contact))
                 .collect();
-            // Dashed over the components, so |F| and an fz equal to it are
-            // both seen.
-            series.push(Series::dashed(
-                "|F|",
-                self.tool
-                    .iter()
-                    .map(|s| (s.t_s, crate::scenario::norm(s.force_n)))
-                    .collect(),
-            ));
-            let notes = Annotations {
-                spans: contact_spans(self.tool.iter().map(|s| (s.t_s, s.contact))),
-                span_label: "contact".into(),
-                marks: Vec::new(),
-            };
             let title = format!("force on the tool after the force pipeline: {run}");
-            plot(
-                &out.path("tool.png"),
-                &Labels {
-                    title: &title,
-                    x: "time (s)",
-                    y: "force (N)",
-                },
-                &series,
-                &notes,
-            )?;
+            force_plot(&out.path("tool.png"), &title, &samples, Vec::new())?;
             files.push("tool.png".into());
         }
         Ok(files)
     }
-}
-
-/// The intervals `(t0, t1)` (s) where `contact` holds, from samples in
-/// time order.
-pub fn contact_spans(samples: impl Iterator<Item = (f64, bool)>) -> Vec<(f64, f64)> {
-    let mut spans = Vec::new();
-    let mut start = None;
-    let mut last = 0.0;
-    for (t, c) in samples {
-        match (c, start) {
-            (true, None) => start = Some(t),
-            (false, Some(t0)) => {
-                spans.push((t0, t));
-                start = None;
-            }
-            _ => {}
-        }
-        last = t;
-    }
-    if let Some(t0) = start {
-        spans.push((t0, last));
-    }
-    spans
 }
 
 /// Which run a plot is of: the scenario's file name, and the drive's

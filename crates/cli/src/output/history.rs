@@ -7,7 +7,6 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::plot::{Annotations, Labels, Series, plot};
-use crate::cmd::simulate::contact_spans;
 
 /// Most rows drawn per curve: a longer run is thinned evenly to this.
 const MAX_POINTS: usize = 20_000;
@@ -62,33 +61,11 @@ pub fn run_plots(
     if data.is_empty() {
         return Ok(Vec::new());
     }
-    let mut series: Vec<Series> = ["fx", "fy", "fz"]
-        .iter()
-        .enumerate()
-        .map(|(a, c)| Series::line(*c, data.iter().map(|r| (r.t_s, r.f_n[a])).collect()))
-        .collect();
-    series.push(Series::dashed(
-        "|F|",
-        data.iter()
-            .map(|r| (r.t_s, crate::scenario::norm(r.f_n)))
-            .collect(),
-    ));
-    let notes = Annotations {
-        spans: contact_spans(data.iter().map(|r| (r.t_s, r.contact))),
-        span_label: "contact".into(),
-        marks: events.iter().map(|&(t, k)| (t, k.to_string())).collect(),
-    };
+    let samples: Vec<ForceSample> = data.iter().map(|r| (r.t_s, r.f_n, r.contact)).collect();
+    let marks = events.iter().map(|&(t, k)| (t, k.to_string())).collect();
     let t = format!("force rendered to the device: {title}");
-    plot(
-        &dir.join("force.png"),
-        &Labels {
-            title: &t,
-            x: "time (s)",
-            y: "force (N)",
-        },
-        &series,
-        &notes,
-    )?;
+    force_plot(&dir.join("force.png"), &t, &samples, marks)?;
+    let spans = contact_spans(data.iter().map(|r| (r.t_s, r.contact)));
     let series: Vec<Series> = ["x", "y", "z"]
         .iter()
         .enumerate()
@@ -104,12 +81,76 @@ pub fn run_plots(
         },
         &series,
         &Annotations {
-            spans: notes.spans.clone(),
+            spans,
             span_label: "contact".into(),
             marks: Vec::new(),
         },
     )?;
     Ok(vec!["force.png".into(), "tool-position.png".into()])
+}
+
+/// The intervals `(t0, t1)` (s) where `contact` holds, from samples in
+/// time order.
+pub fn contact_spans(samples: impl Iterator<Item = (f64, bool)>) -> Vec<(f64, f64)> {
+    let mut spans = Vec::new();
+    let mut start = None;
+    let mut last = 0.0;
+    for (t, c) in samples {
+        match (c, start) {
+            (true, None) => start = Some(t),
+            (false, Some(t0)) => {
+                spans.push((t0, t));
+                start = None;
+            }
+            _ => {}
+        }
+        last = t;
+    }
+    if let Some(t0) = start {
+        spans.push((t0, last));
+    }
+    spans
+}
+
+/// A force sample: time (s), force (N), contact.
+pub type ForceSample = (f64, [f64; 3], bool);
+
+/// The force on a tool against time: fx, fy, fz and |F| dashed over them
+/// (so an fz equal to |F| is seen), contact shaded, `marks` as labelled
+/// lines; `tool.png` of `simulate` and `force.png` of `run`.
+pub fn force_plot(
+    path: &Path,
+    title: &str,
+    samples: &[ForceSample],
+    marks: Vec<(f64, String)>,
+) -> Result<()> {
+    let mut series: Vec<Series> = ["fx", "fy", "fz"]
+        .iter()
+        .enumerate()
+        .map(|(a, c)| Series::line(*c, samples.iter().map(|s| (s.0, s.1[a])).collect()))
+        .collect();
+    series.push(Series::dashed(
+        "|F|",
+        samples
+            .iter()
+            .map(|s| (s.0, crate::scenario::norm(s.1)))
+            .collect(),
+    ));
+    let notes = Annotations {
+        spans: contact_spans(samples.iter().map(|s| (s.0, s.2))),
+        span_label: "contact".into(),
+        marks,
+    };
+    plot(
+        path,
+        &Labels {
+            title,
+            x: "time (s)",
+            y: "force (N)",
+        },
+        &series,
+        &notes,
+    )
 }
 
 #[cfg(test)]
