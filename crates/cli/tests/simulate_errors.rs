@@ -184,6 +184,46 @@ fn cases() -> Vec<(&'static str, String, Vec<&'static str>)> {
             plus("[[displacement]]\nvalue = [0.0, 0.0, -0.01]\nvelocity = -1.0\nsphere = { center = [0.2, 0.2, 0.2], radius = 0.01 }"),
             vec![":23:", "`displacement[0].velocity`", "positive speed"],
         ),
+        // Finite but extreme numbers: refused up front, naming the key,
+        // before they overflow into NaN or infinity in an output.
+        (
+            "huge_modulus",
+            with("lambda = 5586.0", "lambda = 1e300"),
+            vec![":2:", "`material.lambda`", "out of range"],
+        ),
+        (
+            "tiny_spacing",
+            with("spacing = 0.1", "spacing = 1e-300"),
+            vec![":8:", "`domain.spacing`", "out of range"],
+        ),
+        (
+            "huge_load",
+            with("force = [0.0, 0.0, -0.05]", "force = [0.0, 0.0, -1e200]"),
+            vec![":14:", "`load[0].force[2]`", "out of range"],
+        ),
+        (
+            "infinite_density",
+            with("density = 1000.0", "density = inf"),
+            vec![":4:", "`material.density`", "not a finite number"],
+        ),
+        (
+            "tiny_time_step",
+            plus("[solve]\nkind = \"dynamic\"\ndt = 1e-320\nduration = 1.0"),
+            vec!["`solve.dt`", "out of range"],
+        ),
+        (
+            "huge_displacement_scale",
+            plus("[model]\ndisplacement_scale = 1e308"),
+            vec!["`model.displacement_scale`", "out of range"],
+        ),
+        (
+            "poisson_a_hair_below_half",
+            with(
+                "lambda = 5586.0\nmu = 620.0",
+                "young = 1800.0\npoisson = 0.4999999999999999",
+            ),
+            vec![":1:", "`material`", "lambda comes out as"],
+        ),
     ]
     .into_iter()
     .collect()

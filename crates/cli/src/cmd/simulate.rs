@@ -111,6 +111,7 @@ pub fn simulate_into(
             let mut progress = Progress::new(total_steps(sc), stop);
             let r = simulate(sc, model, out, opts, &mut progress)?;
             progress.finish();
+            check_summary(&r.summary, "summary")?;
             out.write("summary.json", pretty(&r.summary).as_bytes())?;
             if let Some(why) = &r.failure {
                 bail!("{why} (the unconverged state is in {})", out.root.display());
@@ -439,6 +440,7 @@ fn simulate(
             model.apply(None);
             let rep = model.cnn.solve_static(&model.options);
             check_state(&model.cnn, 0.0)?;
+            check_residual(&rep, 0.0)?;
             progress.inc()?;
             peak.see(&model.cnn, 0.0);
             if !rep.converged {
@@ -539,6 +541,7 @@ fn simulate(
                     (e, _) => Some(e.cnn_mut().step(dt_s, &model.options)),
                 };
                 if let Some(rep) = &rep {
+                    check_residual(rep, t)?;
                     stats.add(rep);
                 }
                 check_state(engine.cnn(), t)?;
@@ -705,6 +708,38 @@ fn first_fraction(model: &Model, t_s: f64) -> f64 {
         .drives
         .first()
         .map_or(1.0, |d| d.disp.fraction_at(t_s))
+}
+
+/// A solve whose residual is not a number is no answer (and would read as
+/// converged after 0 iterations, or vanish from a maximum).
+fn check_residual(rep: &SolveReport, t_s: f64) -> Result<()> {
+    if !rep.relative_residual.is_finite() {
+        bail!(
+            "the solve at t = {t_s} s gave a non-finite residual ({}): a load, displacement or material overflowed",
+            rep.relative_residual
+        );
+    }
+    Ok(())
+}
+
+/// Every number of summary.json is finite: `serde_json` writes a NaN or an
+/// infinity as `null`, so a `null` where no absence is meant is one.
+fn check_summary(v: &Value, at: &str) -> Result<()> {
+    /// Keys whose `null` means "none".
+    const MAY_BE_NULL: [&str; 3] = ["physics_period", "max_displacement_at", "node_index"];
+    match v {
+        Value::Null if !MAY_BE_NULL.iter().any(|k| at.ends_with(k)) => {
+            bail!("a non-finite value in summary.json at `{at}`: the run overflowed")
+        }
+        Value::Object(m) => m
+            .iter()
+            .try_for_each(|(k, x)| check_summary(x, &format!("{at}.{k}"))),
+        Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .try_for_each(|(i, x)| check_summary(x, &format!("{at}[{i}]"))),
+        _ => Ok(()),
+    }
 }
 
 fn check_state(cnn: &Cnn<f64>, t_s: f64) -> Result<()> {
@@ -1077,6 +1112,7 @@ fn sweep(
         "runs": runs,
         "files": files,
     });
+    check_summary(&summary, "summary")?;
     out.write("summary.json", pretty(&summary).as_bytes())?;
     Ok(RunResult {
         summary,

@@ -57,10 +57,29 @@ impl OutDir {
         self.root.join(rel)
     }
 
-    /// Writes `rel` atomically.
+    /// Writes `rel` atomically. A table or VTK file holding a non-finite
+    /// number is refused (nothing is written under its name).
     pub fn write(&self, rel: &str, bytes: &[u8]) -> Result<()> {
+        let numeric = [".csv", ".vtu", ".pvd"].iter().any(|e| rel.ends_with(e));
+        if numeric && let Some(bad) = non_finite_token(bytes) {
+            bail!("{rel} would hold the non-finite number `{bad}`: the run overflowed");
+        }
         atomic_write(&self.path(rel), bytes)
     }
+}
+
+/// The first `inf` or `NaN` token (as [`num`] and Rust print them) in a
+/// table or VTK text, if any.
+pub fn non_finite_token(bytes: &[u8]) -> Option<String> {
+    let text = std::str::from_utf8(bytes).ok()?;
+    text.split(|c: char| c == ',' || c.is_whitespace() || matches!(c, '<' | '>' | '"'))
+        .find(|t| {
+            matches!(
+                t.trim_start_matches(['-', '+']),
+                "inf" | "NaN" | "nan" | "infinity"
+            )
+        })
+        .map(str::to_string)
 }
 
 /// The temporary sibling of `path` used while writing it: same folder,
@@ -169,6 +188,37 @@ mod tests {
         // A non-empty folder is refused without force.
         assert!(OutDir::prepare(&dir, false).is_err());
         assert!(OutDir::prepare(&dir, true).is_ok());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tables_with_non_finite_numbers_are_refused() {
+        let dir = std::env::temp_dir().join(format!("hapticell-nonfinite-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let out = OutDir::prepare(&dir, false).unwrap();
+        for bad in [
+            "t,fx\n0,inf\n",
+            "t,fx\n0,-inf\n",
+            "t,fx\nNaN,1\n",
+            "<D>1 2 NaN</D>",
+        ] {
+            let name = if bad.starts_with('<') {
+                "r.vtu"
+            } else {
+                "a.csv"
+            };
+            assert!(out.write(name, bad.as_bytes()).is_err(), "{bad}");
+            assert!(!dir.join(name).exists(), "{bad}: written under its name");
+        }
+        // Words that contain "inf" and finite numbers pass.
+        out.write("a.csv", b"t,name\n1e300,info\n-1.5e-7,infusion\n")
+            .unwrap();
+        out.write("summary.json", b"{\"x\": \"inf\"}").unwrap();
+        assert_eq!(num(f64::INFINITY), "inf");
+        assert_eq!(
+            non_finite_token(num(f64::NAN).as_bytes()).as_deref(),
+            Some("NaN")
+        );
         fs::remove_dir_all(&dir).unwrap();
     }
 

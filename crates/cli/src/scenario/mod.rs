@@ -304,6 +304,7 @@ impl Scenario {
     /// relative file names.
     pub fn parse(path: &Path, text: String) -> Result<Self, ScenarioError> {
         let src = Source::new(path, text);
+        check_magnitudes(&src)?;
         let raw = deserialize(&src)?;
         Self::check(src, raw)
     }
@@ -892,7 +893,87 @@ fn material(
             ));
         }
     };
-    r.map_err(|e| src.error(key, format!("invalid material: {e}")))
+    let m = r.map_err(|e| src.error(key, format!("invalid material: {e}")))?;
+    // The derived constants stay in range too (a Poisson's ratio a hair
+    // below 0.5 makes lambda overflow what the inputs' check allows).
+    let derived = [
+        ("lambda", m.lambda_pa),
+        ("mu", m.mu_pa),
+        ("the P-wave modulus lambda + 2 mu", m.p_wave_modulus_pa()),
+        ("the viscous lambda", m.viscous_lambda_pa_s()),
+        ("the viscous mu", m.viscous_mu_pa_s()),
+    ];
+    for (name, v) in derived {
+        if !(v.is_finite() && v.abs() <= MAX_MAGNITUDE) {
+            return Err(src.error(
+                key,
+                format!("invalid material: {name} comes out as {v:e}, beyond {MAX_MAGNITUDE:e}"),
+            ));
+        }
+    }
+    Ok(m)
+}
+
+/// Largest magnitude of any number in a scenario (1e15): beyond it,
+/// products the engine forms (a modulus times a spacing over a time step
+/// squared, a density times a cube's volume) could leave the range of its
+/// floating-point numbers.
+pub const MAX_MAGNITUDE: f64 = 1e15;
+/// Smallest non-zero magnitude of any number in a scenario (1e-15).
+pub const MIN_MAGNITUDE: f64 = 1e-15;
+
+/// Every number in the scenario is finite and zero or of a magnitude from
+/// [`MIN_MAGNITUDE`] to [`MAX_MAGNITUDE`]; the first that is not is an
+/// error naming its key.
+fn check_magnitudes(src: &Source) -> Result<(), ScenarioError> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(src: &Source, v: &DeValue<'_>, at: &mut KeyPath) -> Result<(), ScenarioError> {
+        let x = match v {
+            DeValue::Float(f) => f.to_string().parse::<f64>().ok(),
+            DeValue::Integer(i) => i.to_string().parse::<f64>().ok(),
+            DeValue::Table(t) => {
+                for (k, x) in t {
+                    at.0.push(Seg::Key(k.get_ref().to_string()));
+                    walk(src, x.get_ref(), at)?;
+                    at.0.pop();
+                }
+                return Ok(());
+            }
+            DeValue::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    at.0.push(Seg::Index(i));
+                    walk(src, x.get_ref(), at)?;
+                    at.0.pop();
+                }
+                return Ok(());
+            }
+            _ => return Ok(()),
+        };
+        let Some(x) = x else {
+            return Ok(());
+        };
+        if !x.is_finite() {
+            return Err(src.error(at, format!("{x} is not a finite number")));
+        }
+        if x != 0.0 && !(MIN_MAGNITUDE..=MAX_MAGNITUDE).contains(&x.abs()) {
+            return Err(src.error(
+                at,
+                format!(
+                    "{x:e} is out of range: numbers in a scenario are 0 or of a magnitude from {MIN_MAGNITUDE:e} to {MAX_MAGNITUDE:e} (SI units)"
+                ),
+            ));
+        }
+        Ok(())
+    }
+    // A file that does not parse is reported by the deserializer.
+    let Ok(table) = DeTable::parse(&src.text) else {
+        return Ok(());
+    };
+    walk(
+        src,
+        &DeValue::Table(table.into_inner()),
+        &mut KeyPath::default(),
+    )
 }
 
 fn check_units(src: &Source, key: &KeyPath, u: &str) -> Result<(), ScenarioError> {
