@@ -109,7 +109,14 @@ pub fn simulate_into(
     match &sc.sweep_velocities {
         None => {
             let mut progress = Progress::new(total_steps(sc), stop);
-            let r = simulate(sc, model, out, opts, &mut progress)?;
+            // A run that fails leaves no frames of its own behind.
+            let frames = out.path("frames");
+            let had_frames = frames.exists();
+            let r = simulate(sc, model, out, opts, &mut progress).inspect_err(|_| {
+                if !had_frames {
+                    let _ = std::fs::remove_dir_all(&frames);
+                }
+            })?;
             progress.finish();
             check_summary(&r.summary, "summary")?;
             out.write("summary.json", pretty(&r.summary).as_bytes())?;
@@ -1129,4 +1136,47 @@ fn sweep(
 fn num_label(v: f64) -> String {
     let s = format!("{v}");
     s.replace(['/', '\\'], "_")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_that_fails_leaves_no_frames_behind() {
+        let text = r#"
+[material]
+young = 1800.0
+poisson = 0.45
+[domain]
+box = { min = [0.0, 0.0, 0.0], max = [0.02, 0.02, 0.01] }
+spacing = 0.005
+[[fixed]]
+box = { min = [-1.0, -1.0, -0.001], max = [1.0, 1.0, 0.001] }
+[solve]
+kind = "dynamic"
+dt = 0.001
+duration = 0.05
+"#;
+        let dir = std::env::temp_dir().join(format!("hapticell-frames-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let sc = Scenario::parse(&dir.join("s.toml"), text.into()).unwrap();
+        let out = OutDir::prepare(&dir, false).unwrap();
+        let opts = Outputs {
+            vtk: true,
+            plots: false,
+        };
+        // Stopped at once: the frame at t = 0 is written, then the first
+        // step fails.
+        let stop = AtomicBool::new(true);
+        let r = simulate_into(&sc, Model::build(&sc).unwrap(), &out, &opts, Some(&stop));
+        assert!(r.is_err());
+        assert!(!dir.join("frames").exists(), "frames left behind");
+        assert!(!dir.join("summary.json").exists());
+        // Run to the end, the frames are there.
+        let done = simulate_into(&sc, Model::build(&sc).unwrap(), &out, &opts, None).unwrap();
+        assert!(dir.join("frames/frame_000000.vtu").exists());
+        assert_eq!(done.summary["solve"]["steps"], 50);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
