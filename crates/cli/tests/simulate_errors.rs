@@ -415,3 +415,97 @@ fn a_spacing_that_needs_more_memory_than_available_is_refused_with_the_estimate(
     }
     assert!(!d.join("out").exists(), "nothing is written");
 }
+
+/// Runs `hapticell ARGS` and returns its exit status and its own peak
+/// resident size (bytes), from `wait4`.
+fn run_peak_rss(args: &[&str]) -> (i32, u128) {
+    let child = Command::new(BIN)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut status = 0;
+    // SAFETY: `rusage` is a plain C struct that wait4 fills in; the pid is
+    // our own child's, waited for once.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    // ru_maxrss is in kilobytes on Linux.
+    (status, usage.ru_maxrss as u128 * 1024)
+}
+
+/// `simulate --check`'s estimate of a run's peak memory against the peak
+/// resident size of the run itself, at three model sizes, with and without
+/// VTK files: within 25%.
+#[test]
+fn the_memory_estimate_follows_the_peak_resident_size() {
+    let dir = tmp("memory_estimate");
+    let mut report = Vec::new();
+    for (h, vtk) in [
+        (0.005, true),
+        (0.004, true),
+        (0.0025, true),
+        (0.0025, false),
+    ] {
+        let text = format!(
+            "[material]\nyoung = 1800.0\npoisson = 0.45\nviscosity = 100.0\n\
+             [domain]\nbox = {{ min = [0.0, 0.0, 0.0], max = [0.2, 0.2, 0.1] }}\nspacing = {h}\n\
+             [[fixed]]\nbox = {{ min = [-1.0, -1.0, -0.001], max = [1.0, 1.0, 0.001] }}\n\
+             [[load]]\nforce = [0.0, 0.0, -0.05]\nsphere = {{ center = [0.1, 0.1, 0.1], radius = 0.01 }}\n\
+             [solve]\nkind = \"dynamic\"\ndt = 0.001\nduration = 0.003\nmax_iterations = 20\n"
+        );
+        let file = dir.join(format!("h{h}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let f = file.to_str().unwrap();
+        let mut check = vec!["simulate", "--check", f];
+        let out_dir = dir.join(format!("out-{h}-{vtk}"));
+        let mut run = vec!["simulate", f, "--out", out_dir.to_str().unwrap(), "-q"];
+        if !vtk {
+            check.push("--no-vtk");
+            run.push("--no-vtk");
+        }
+        let o = Command::new(BIN).args(&check).output().unwrap();
+        let s = String::from_utf8_lossy(&o.stdout).to_string();
+        let mb: f64 = s
+            .split("about ")
+            .nth(1)
+            .and_then(|x| x.split_whitespace().next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("no estimate in {s}"));
+        let (status, peak) = run_peak_rss(&run);
+        assert_eq!(status, 0, "{h}");
+        let ratio = mb * 1e6 / peak as f64;
+        report.push(format!(
+            "h {h} vtk {vtk}: estimate {mb} MB, peak {} MB ({ratio:.2})",
+            peak / 1_000_000
+        ));
+        assert!(
+            (0.75..=1.25).contains(&ratio),
+            "estimate off by more than 25%: {}",
+            report.join("; ")
+        );
+    }
+    println!("{}", report.join("\n"));
+}
+
+#[test]
+fn a_malformed_memory_cap_is_refused() {
+    let dir = tmp("bad_cap");
+    let file = dir.join("s.toml");
+    std::fs::write(&file, BASE).unwrap();
+    for bad in ["lots", "-5", "0", "1.5e3"] {
+        let o = Command::new(BIN)
+            .args(["simulate", "--check"])
+            .arg(&file)
+            .env("HAPTICELL_MEMORY_LIMIT_MB", bad)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{bad}: {err}");
+        assert!(
+            err.contains("HAPTICELL_MEMORY_LIMIT_MB") && err.trim_end().lines().count() == 1,
+            "{bad}: {err}"
+        );
+    }
+}

@@ -18,7 +18,7 @@ use crate::output::plot::{Annotations, Labels, Series, line_plot, plot};
 use crate::output::vtk::{VtkMesh, pvd};
 use crate::output::{Csv, OutDir, num};
 use crate::scenario::build::Model;
-use crate::scenario::{Scenario, Solve};
+use crate::scenario::{Scenario, Solve, memory};
 
 /// Options of `hapticell simulate`.
 #[derive(Debug, Args)]
@@ -69,13 +69,34 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     // Build once before touching the output folder, so that a bad
     // scenario writes nothing.
     let model = Model::build(&sc)?;
+    // What the run will take at its peak, against what the machine has.
+    let runs = sc.sweep_velocities.as_ref().map_or(1, |v| v.len().max(1)) as u128;
+    let need = runs.min(2)
+        * memory::run_bytes(
+            model.cnn.lattice().len() as u128,
+            model.cnn.cell_count() as u128,
+            !args.no_vtk,
+        );
+    if let Some(avail) = memory::available_bytes().map_err(anyhow::Error::msg)?
+        && need > avail
+    {
+        bail!(
+            "{}: the run needs about {} MB at its peak, more than the {} MB available (or {}); use a larger spacing{}",
+            args.scenario.display(),
+            need / 1_000_000,
+            avail / 1_000_000,
+            memory::MEMORY_LIMIT_ENV,
+            if args.no_vtk { "" } else { ", or --no-vtk" }
+        );
+    }
     if args.check {
         if !args.quiet {
             println!(
-                "{}: ok ({} nodes, {} cells)",
+                "{}: ok ({} nodes, {} cells, about {} MB at the peak of the run)",
                 args.scenario.display(),
                 model.cnn.cell_count(),
-                model.cnn.grid().active_cube_count()
+                model.cnn.grid().active_cube_count(),
+                need.div_ceil(1_000_000)
             );
         }
         return Ok(());

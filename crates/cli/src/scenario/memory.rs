@@ -44,16 +44,44 @@ pub fn state_bytes(nodes: u128) -> u128 {
 pub const MEMORY_LIMIT_ENV: &str = "HAPTICELL_MEMORY_LIMIT_MB";
 
 /// Bytes of memory available on this machine (`MemAvailable`, or
-/// [`MEMORY_LIMIT_ENV`] when set), if known.
-pub fn available_bytes() -> Option<u128> {
-    if let Some(mb) = std::env::var(MEMORY_LIMIT_ENV)
-        .ok()
-        .and_then(|v| v.trim().parse::<u128>().ok())
-    {
-        return Some(mb.saturating_mul(1_000_000));
+/// [`MEMORY_LIMIT_ENV`] when set), if known; a cap that is not a whole
+/// number of MB is an error, not ignored.
+pub fn available_bytes() -> Result<Option<u128>, String> {
+    if let Ok(v) = std::env::var(MEMORY_LIMIT_ENV) {
+        return match v.trim().parse::<u128>() {
+            Ok(mb) if mb > 0 => Ok(Some(mb.saturating_mul(1_000_000))),
+            _ => Err(format!(
+                "{MEMORY_LIMIT_ENV}={v:?}: expected a positive whole number of MB"
+            )),
+        };
     }
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    parse_mem_available(&text)
+    Ok(std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| parse_mem_available(&t)))
+}
+
+/// Peak memory of `simulate` beyond its fixed part, per lattice node
+/// (bytes): the f64 network and its copies (the engine's, the haptic
+/// scene's), the solver's vectors and the recorded series. Measured as the
+/// peak resident size of box scenarios at several sizes
+/// (`tests/simulate_errors.rs::the_memory_estimate_follows_the_peak_resident_size`).
+pub const RUN_BYTES_PER_LATTICE_NODE: u128 = 380;
+/// More per node when VTK files are written (bytes): the ASCII text of a
+/// frame (positions, displacement, strain, stress) is built in memory.
+pub const VTK_BYTES_PER_NODE: u128 = 1150;
+/// The run's fixed part (bytes): the binary, its libraries, the fonts.
+pub const RUN_BASE_BYTES: u128 = 8_000_000;
+
+/// Estimated peak memory of a `simulate` run on a network of
+/// `lattice_nodes` lattice nodes and `cells` cells (bytes).
+pub fn run_bytes(lattice_nodes: u128, cells: u128, vtk: bool) -> u128 {
+    RUN_BASE_BYTES
+        + lattice_nodes.saturating_mul(RUN_BYTES_PER_LATTICE_NODE)
+        + if vtk {
+            cells.saturating_mul(VTK_BYTES_PER_NODE)
+        } else {
+            0
+        }
 }
 
 /// `MemAvailable` (bytes) from the text of `/proc/meminfo`.
@@ -79,7 +107,7 @@ pub fn check_fits(nodes: u128, spacing_m: f64, available: Option<u128>) -> Resul
 
 /// [`check_fits`] against this machine's available memory.
 pub fn check_fits_machine(nodes: u128, spacing_m: f64) -> Result<(), String> {
-    check_fits(nodes, spacing_m, available_bytes())
+    check_fits(nodes, spacing_m, available_bytes()?)
 }
 
 #[cfg(test)]
