@@ -418,6 +418,9 @@ fn a_spacing_that_needs_more_memory_than_available_is_refused_with_the_estimate(
 
 /// Runs `hapticell ARGS` and returns its exit status and its own peak
 /// resident size (bytes), from `wait4`.
+// The child is reaped by `wait4` (which reports its own rusage), not by
+// `Child::wait`.
+#[allow(clippy::zombie_processes)]
 fn run_peak_rss(args: &[&str]) -> (i32, u128) {
     let child = Command::new(BIN)
         .args(args)
