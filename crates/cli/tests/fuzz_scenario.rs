@@ -73,6 +73,12 @@ const VALUES: &[&str] = &[
     "[[0.0, 0.0, 0.0, 0.0]]",
     "1e-9",
     "1e9",
+    "1e300",
+    "-1e300",
+    "1e16",
+    "1e-16",
+    "0.4999999999999999",
+    "4.9e-324",
 ];
 
 fn parse(text: &str) -> Result<(), TestCaseError> {
@@ -83,6 +89,23 @@ fn parse(text: &str) -> Result<(), TestCaseError> {
             prop_assert!(s.contains("fuzz.toml"), "error names no file: {s}");
         }
         Ok(sc) => {
+            // What was accepted is in range, derived constants included,
+            // so nothing the engine forms from it overflows.
+            let m = &sc.material;
+            for v in [
+                m.lambda_pa,
+                m.mu_pa,
+                m.p_wave_modulus_pa(),
+                m.viscous_lambda_pa_s(),
+                m.viscous_mu_pa_s(),
+                m.density_kg_m3,
+                sc.spacing_m,
+            ] {
+                prop_assert!(
+                    v.is_finite() && v.abs() <= scenario::MAX_MAGNITUDE,
+                    "accepted {v}"
+                );
+            }
             if let scenario::Domain::Box { cubes, .. } = &sc.domain
                 && cubes
                     .iter()
@@ -119,6 +142,26 @@ proptest! {
             }
         }
         parse(&lines.join("\n"))?;
+    }
+
+    /// Each number of the base replaced by one of any magnitude f64 has:
+    /// refused naming its key, or accepted within range.
+    #[test]
+    fn numbers_of_any_magnitude_are_refused_or_in_range(
+        at in any::<usize>(),
+        exp in -324i32..309,
+        mant in 1.0f64..10.0,
+        negative in any::<bool>(),
+    ) {
+        let x = mant * 10f64.powi(exp) * if negative { -1.0 } else { 1.0 };
+        let numbers: Vec<usize> = BASE.match_indices(|c: char| c.is_ascii_digit()).map(|(i, _)| i).collect();
+        let mut b = BASE.to_string();
+        // The number around a digit: from the start of its token to its end.
+        let i = numbers[at % numbers.len()];
+        let start = b[..i].rfind(|c: char| " [,=".contains(c)).map_or(0, |p| p + 1);
+        let end = i + b[i..].find(|c: char| " ],\n".contains(c)).unwrap_or(b.len() - i);
+        b.replace_range(start..end, &format!("{x:e}"));
+        parse(&b)?;
     }
 
     /// Bytes of the base cut, repeated or replaced.
