@@ -37,7 +37,7 @@ fn parse(line: &str) -> Option<Row> {
 /// Writes `force.png` (the force's components and |F| against time,
 /// contact shaded, the watchdog's events marked) and `tool-position.png`
 /// (the tool's x, y, z against time) next to `force_csv`, whose `rows`
-/// rows (about) it thins to [`MAX_POINTS`]. Returns the files' names.
+/// rows (about) it thins to 20,000 a curve. Returns the files' names.
 pub fn run_plots(
     force_csv: &Path,
     rows: u64,
