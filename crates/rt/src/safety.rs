@@ -60,6 +60,17 @@ pub struct SafetyConfig {
     pub max_force_rate_n_per_s: Option<f64>,
 }
 
+impl SafetyConfig {
+    /// The largest change (in magnitude, N) of the sent force in a tick of
+    /// `dt_s`: [`SafetyConfig::max_force_rate_n_per_s`] times the tick, by
+    /// default the maximum force over 50 ms.
+    pub fn max_step_n(&self, dt_s: f64) -> f64 {
+        self.max_force_rate_n_per_s
+            .unwrap_or(self.max_force_n / 0.05)
+            * dt_s
+    }
+}
+
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
@@ -282,8 +293,7 @@ impl TickLogic {
 
     /// The largest change of the sent force per tick (N).
     pub fn max_step_n(&self) -> f64 {
-        let max = self.cfg.max_force_n;
-        self.cfg.max_force_rate_n_per_s.unwrap_or(max / 0.05) * self.dt_s
+        self.cfg.max_step_n(self.dt_s)
     }
 
     /// `f` moved towards from the last tick's force by at most
