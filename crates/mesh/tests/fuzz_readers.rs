@@ -57,6 +57,14 @@ fn seeds() -> Vec<(Format, Vec<u8>)> {
         (Format::Vtk, vtk_bytes(&s, false)),
         (Format::Vtk, vtk_bytes(&s, true)),
         (Format::Obj, obj_bytes(&surf)),
+        // Old Mac line endings: CR only.
+        (
+            Format::Obj,
+            obj_bytes(&surf)
+                .into_iter()
+                .map(|b| if b == b'\n' { b'\r' } else { b })
+                .collect(),
+        ),
         (Format::Stl, stl_bytes(&surf, false)),
         (Format::Stl, stl_bytes(&surf, true)),
     ];

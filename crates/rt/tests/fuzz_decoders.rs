@@ -61,6 +61,30 @@ proptest! {
     fn trajectory_parser_never_panics(text in "[0-9t,.#xyz\n -]{0,200}") {
         let _ = Trajectory::parse(&text);
     }
+
+    /// Keyframes with coordinates and times of any magnitude: refused, or
+    /// accepted with every sampled position and velocity finite (no
+    /// infinity reaches force.csv from a path).
+    #[test]
+    fn trajectories_of_any_magnitude_are_refused_or_sample_finite(
+        keys in proptest::collection::vec(
+            (0usize..4, -320i32..309, 1.0f64..10.0, any::<bool>()), 1..6),
+        t in 0.0f64..10.0,
+    ) {
+        let mut rows = vec![[0.0, 0.0, 0.0, 0.1], [1.0, 0.0, 0.0, 0.0], [2.0, 0.01, 0.0, 0.0]];
+        for (col, exp, mant, neg) in keys {
+            let x = mant * 10f64.powi(exp) * if neg { -1.0 } else { 1.0 };
+            rows[(exp.unsigned_abs() as usize) % 3][col] = x;
+        }
+        let text: String = rows
+            .iter()
+            .map(|r| format!("{:e},{:e},{:e},{:e}\n", r[0], r[1], r[2], r[3]))
+            .collect();
+        if let Ok(path) = Trajectory::parse(&text) {
+            let (p, v) = path.sample(t * path.end_s().max(1e-9) / 10.0);
+            prop_assert!(p.iter().chain(&v).all(|x| x.is_finite()), "{text}: {p:?} {v:?}");
+        }
+    }
 }
 
 #[test]
