@@ -1,5 +1,5 @@
 //! `hapticell bench` as users script it: `--quick --json` prints exactly one
-//! JSON object with the keys of issue 8, and bad options fail in one line.
+//! JSON object with its documented keys, and bad options fail in one line.
 //! No speed is asserted here (the machine is shared); the numbers only have
 //! to be there and make sense.
 

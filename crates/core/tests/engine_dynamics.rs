@@ -1,4 +1,4 @@
-//! Dynamic validation of the engine (issue 2, "Must show"): Kelvin-Voigt
+//! Dynamic validation of the engine: Kelvin-Voigt
 //! creep and recovery, the first longitudinal frequency of a fixed-free
 //! bar, energy decay with viscosity, and a 10 s liver run at dt = 1 ms
 //! that must not grow.

@@ -1,4 +1,4 @@
-//! Static validation of the engine against mechanics (issue 2, "Must show"):
+//! Static validation of the engine against mechanics:
 //! the patch test, an independent finite-element solve, the uniaxial bar,
 //! fd versus hex convergence, the cantilever, support reactions, and the
 //! plain CNN (Jacobi) relaxation against conjugate gradients.

@@ -1,4 +1,4 @@
-//! Issue 8, target 2: after a step load, the static relative residual on
+//! After a step load, the static relative residual on
 //! the 50,000-node liver falls below 1e-3 within 50 ticks of the
 //! tick-budgeted solver (MG-preconditioned CG, one step per tick, f32).
 //!

@@ -71,7 +71,7 @@ proptest! {
             (0usize..4, -320i32..309, 1.0f64..10.0, any::<bool>()), 1..6),
         t in 0.0f64..10.0,
     ) {
-        let mut rows = vec![[0.0, 0.0, 0.0, 0.1], [1.0, 0.0, 0.0, 0.0], [2.0, 0.01, 0.0, 0.0]];
+        let mut rows = [[0.0, 0.0, 0.0, 0.1], [1.0, 0.0, 0.0, 0.0], [2.0, 0.01, 0.0, 0.0]];
         for (col, exp, mant, neg) in keys {
             let x = mant * 10f64.powi(exp) * if neg { -1.0 } else { 1.0 };
             rows[(exp.unsigned_abs() as usize) % 3][col] = x;

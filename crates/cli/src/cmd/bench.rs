@@ -1,5 +1,5 @@
 //! `hapticell bench [--json] [--quick] [--only CASES] [--scenario FILE]
-//! [--plot FILE.png]`: the performance benchmarks of issue 8, measured in
+//! [--plot FILE.png]`: the performance benchmarks, measured in
 //! one run on this machine.
 //!
 //! * `sweep`: CNN sweep throughput (node-sweeps per second) on the
@@ -73,7 +73,7 @@ pub enum Precision {
 /// Options of `hapticell bench`.
 #[derive(Debug, Args)]
 #[command(
-    long_about = "The performance benchmarks (issue 8), all measured in this run on this machine:
+    long_about = "The performance benchmarks, all measured in this run on this machine:
 
   sweep    CNN sweep throughput (node-sweeps/s) on the 64 x 64 x 32-node box, hex templates,
            f32: the reference kernel and the fast kernel, on 1 and 2 threads (median of
@@ -1702,7 +1702,7 @@ fn table(v: &Value) -> String {
     if mem.is_object() {
         let _ = writeln!(
             s,
-            "\nmemory: {} nodes ({}): peak resident {:.1} MB (target 250 MB)",
+            "\nmemory: {} nodes ({}): peak resident {:.1} MB",
             mem["nodes"],
             mem["model"].as_str().unwrap_or(""),
             f(&mem["vm_hwm_mb"])

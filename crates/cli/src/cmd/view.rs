@@ -232,8 +232,8 @@ mod tests {
     }
 
     /// Every shipped scenario opened in the viewer starts and stays at rest
-    /// on the viewer's haptic scene with the tool at its start (the drift
-    /// of issue 7: the scenario's `[[load]]` was applied and stepped).
+    /// on the viewer's haptic scene with the tool at its start (a network
+    /// that had the scenario's `[[load]]` applied and stepped drifts).
     #[test]
     fn scenarios_stay_at_rest_in_the_viewer() {
         let have_data = repo("../shared/data/liver.msh").exists();

@@ -1,4 +1,4 @@
-//! The 20 cm liver of issue 8's convergence measurements, shared by
+//! The 20 cm liver of the solver's convergence measurements, shared by
 //! `tests/liver_convergence.rs` and `examples/liver_convergence.rs`
 //! (included by path in both): `liver-smooth.obj` scaled so that its longest
 //! side is 0.20 m, voxelized at the spacing that gives at least `nodes`
