@@ -106,6 +106,7 @@ The full run takes a few minutes; --quick runs small versions of every case in s
   hapticell bench --only sweep,memory              some cases
   hapticell bench --only scaling --plot docs/img/scaling.png
   hapticell bench --quick --json                   seconds; for CI
+  hapticell bench --markdown --plot docs/img/scaling.png > BENCHMARKS.md   this page
 
 Exit status: 0 on success; 1 with a one-line reason on bad input or a failure; 2 with one line for a usage error (an unknown option, a missing argument)."
 )]
@@ -113,6 +114,11 @@ pub struct BenchArgs {
     /// Print one JSON object on standard output instead of the table.
     #[arg(long)]
     pub json: bool,
+
+    /// Print BENCHMARKS.md: the table in a page that says what each case
+    /// measures and the command that made it.
+    #[arg(long, conflicts_with = "json")]
+    pub markdown: bool,
 
     /// Small versions of every case (seconds, for CI; the numbers mean nothing).
     #[arg(long)]
@@ -130,7 +136,7 @@ pub struct BenchArgs {
     /// The liver case's scenario: its model, supports and tool path, as
     /// `hapticell run` builds them (default
     /// scenarios/bench/liver-smooth-1khz.toml when it exists, else the
-    /// built-in phantom at 3 mm, about 51,000 nodes).
+    /// built-in phantom at 2.9 mm, about 52,000 nodes).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
 
@@ -315,10 +321,53 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.json {
         serde_json::to_writer(&mut w, &v)?;
         writeln!(w)?;
+    } else if args.markdown {
+        write!(w, "{}", markdown(&v, args.plot.as_deref()))?;
     } else {
         write!(w, "{}", table(&v))?;
     }
     Ok(())
+}
+
+/// BENCHMARKS.md: how it is made, what each case measures, the table of
+/// this run, and the scaling plot when one was drawn.
+fn markdown(v: &Value, plot: Option<&Path>) -> String {
+    let plot_arg = plot.map_or(String::new(), |p| format!(" --plot {}", p.display()));
+    let mut s = format!(
+        "# Benchmarks\n\n\
+         This page is the output of one command, run on the machine its table\n\
+         names (CPUs, model, load average at the start and end):\n\n\
+         ```sh\n\
+         cargo build --release -p hapticell\n\
+         target/release/hapticell bench --markdown{plot_arg} > BENCHMARKS.md\n\
+         ```\n\n\
+         What the cases measure (`hapticell bench --help` has the details):\n\n\
+         - **fma_peak**: the machine's multiply-add peak, register-only vector\n  \
+           loops on 1 and 2 threads, for every SIMD level the CPU has.\n\
+         - **sweep**: one CNN sweep (node-sweeps/s) of the reference and the fast\n  \
+           kernel on a 64 x 64 x 32-node box, on 1 and 2 threads, and the\n  \
+           fraction of the peak that is.\n\
+         - **liver**: the haptic tick on the >= 50,000-node liver of\n  \
+           `scenarios/bench/liver-smooth-1khz.toml` (compute p50/p99/max over\n  \
+           its press, as `hapticell run --single-rate` steps it), the least time\n  \
+           its operator passes can take here, and the ticks until the residual\n  \
+           of a step load is below 1e-3.\n\
+         - **scaling**: one tick's physics on phantom livers of 1e3 to 1e6 nodes.\n\
+         - **memory**: the peak resident memory of a 1,000,000-node model.\n\n\
+         The real-time loop itself (the two loops at 1 kHz on these livers) is\n\
+         measured by `hapticell run scenarios/bench/liver-smooth-1khz.toml\n\
+         --threads 2 --duration 10`, whose stats.json has the rates.\n\n\
+         ```text\n"
+    );
+    s.push_str(&table(v));
+    s.push_str("```\n");
+    if let Some(p) = plot {
+        s.push_str(&format!(
+            "\n![tick cost against model size]({})\n",
+            p.display()
+        ));
+    }
+    s
 }
 
 /// The liver scenario the full bench uses when it exists.
@@ -326,7 +375,7 @@ pub const DEFAULT_SCENARIO: &str = "scenarios/bench/liver-smooth-1khz.toml";
 
 /// The phantom spacing (m) of the liver case without a scenario: about
 /// 50,000 nodes.
-const PHANTOM_SPACING_M: f64 = 0.0030;
+const PHANTOM_SPACING_M: f64 = 0.0029;
 
 /// The relative static residual of the residual-ticks measurement.
 const RESIDUAL_TARGET: f64 = 1e-3;
