@@ -764,7 +764,7 @@ pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
         && n < least
     {
         bail!(
-            "--iterations {n} is too few: a dynamic tick needs at least {least} CG iterations (with one, a fine model runs away; see BENCHMARKS.md)"
+            "--iterations {n} is too few: a dynamic tick needs at least {least} CG iterations (with one, a fine model runs away; see docs/safety.md)"
         );
     }
     if let Some(d) = args.duration

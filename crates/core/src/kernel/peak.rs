@@ -7,7 +7,8 @@
 //! time of `n` useful multiply-adds is at least `n / peak`. `hapticell
 //! bench` times it beside the kernels, in the same run, to say what
 //! fraction of the machine a kernel uses and what a tick's operator work
-//! costs at best (BENCHMARKS.md, "Roofline").
+//! costs at best (the `% peak` column and the liver's `operator` line of
+//! BENCHMARKS.md).
 //!
 //! The loop keeps [`CHAINS`] vectors, each following the recurrence
 //!
