@@ -187,3 +187,58 @@ pub fn tumour() -> Region {
         radius: 0.02,
     }
 }
+
+/// The phantom as `hapticell demo`, the viewer and the bench set it up: a
+/// network of Table 1 tissue at a spacing, resting on a table (its lowest
+/// layer of cells fixed), with its embedded surface and the cell the tool
+/// presses (the highest within a spacing of [`DOME_XY_M`]).
+#[derive(Debug, Clone)]
+pub struct OnTable<T: hapticell_core::Real> {
+    /// The network, its lowest layer fixed.
+    pub cnn: hapticell_core::Cnn<T>,
+    /// How many cells the table holds.
+    pub fixed: usize,
+    /// The surface embedded in its cubes.
+    pub embedding: Option<crate::SurfaceEmbedding>,
+    /// The top of the dome: the cell under the tool.
+    pub dome: hapticell_core::NodeId,
+    /// Its rest position (m).
+    pub dome_m: [f64; 3],
+}
+
+/// [`try_liver`] at `spacing_m` (m) as a network on a table; see [`OnTable`].
+pub fn on_table<T: hapticell_core::Real>(spacing_m: f64) -> Result<OnTable<T>, MeshError> {
+    use hapticell_core::{Cnn, CnnParams, Components, Material};
+    let h = spacing_m;
+    let mut model = try_liver(h)?;
+    let embedding = model.embedding.take();
+    let grid = model.to_grid(vec![Material::liver()])?;
+    drop(model);
+    let mut cnn = Cnn::<T>::new(grid, CnnParams::default())
+        .map_err(|e| MeshError::Invalid(format!("the phantom's network: {e}")))?;
+    let z_min = cnn
+        .cells()
+        .map(|n| cnn.position(n)[2])
+        .fold(f64::INFINITY, f64::min);
+    let base: Vec<_> = cnn
+        .cells()
+        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
+        .collect();
+    for &n in &base {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let [cx, cy] = DOME_XY_M;
+    let (dome, dome_m) = cnn
+        .cells()
+        .map(|n| (n, cnn.position(n)))
+        .filter(|(_, p)| (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h)
+        .max_by(|a, b| a.1[2].total_cmp(&b.1[2]))
+        .ok_or_else(|| MeshError::Invalid("the phantom has no cell under the tool".into()))?;
+    Ok(OnTable {
+        cnn,
+        fixed: base.len(),
+        embedding,
+        dome,
+        dome_m,
+    })
+}

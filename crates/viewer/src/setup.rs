@@ -3,7 +3,7 @@
 //! is the built-in liver-like default.
 
 use glam::Vec3;
-use hapticell_core::{Cnn, CnnParams, Components, Material, NodeId};
+use hapticell_core::{Cnn, NodeId};
 
 use crate::model::VisualModel;
 
@@ -69,46 +69,29 @@ impl Setup {
                 "spacing {h} m: use 0.002 to 0.04 m"
             )));
         }
-        let model = hapticell_mesh::phantom::try_liver(h)
+        // On a table (its lowest layer of cells fixed); the tool above the
+        // top of the right lobe's dome.
+        let hapticell_mesh::phantom::OnTable {
+            cnn,
+            embedding,
+            dome,
+            dome_m,
+            ..
+        } = hapticell_mesh::phantom::on_table::<f64>(h)
             .map_err(|e| SetupError::Build(format!("liver phantom at spacing {h} m: {e}")))?;
-        let grid = model
-            .to_grid(vec![Material::liver()])
-            .map_err(|e| SetupError::Build(e.to_string()))?;
-        let mut cnn =
-            Cnn::new(grid, CnnParams::default()).map_err(|e| SetupError::Build(e.to_string()))?;
-        let cells: Vec<NodeId> = cnn.cells().collect();
-        if cells.is_empty() {
-            return Err(SetupError::Empty);
-        }
-        let z_min = cells
-            .iter()
-            .map(|&n| cnn.position(n)[2])
-            .fold(f64::INFINITY, f64::min);
-        for &n in &cells {
-            if cnn.position(n)[2] <= z_min + 0.5 * h {
-                cnn.fix(n, Components::ALL, [0.0; 3]);
-            }
-        }
-        // The tool above the top of the right lobe's dome.
-        let [cx, cy] = hapticell_mesh::phantom::DOME_XY_M;
-        let top = cells
-            .iter()
-            .map(|&n| (n, cnn.position(n)))
-            .filter(|(_, p)| (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h)
-            .max_by(|a, b| a.1[2].total_cmp(&b.1[2]))
-            .ok_or(SetupError::Empty)?;
-        let (probe, z_top) = (top.0, top.1[2]);
+        let [cx, cy, z_top] = dome_m;
+        let probe = dome;
         let r = 0.01;
         let z_contact = z_top + r + 0.5 * h;
         Ok(Self {
             label: format!(
                 "demo liver phantom, h = {} cm, {} nodes",
                 h * 100.0,
-                cells.len()
+                cnn.cell_count()
             ),
             cnn,
             surface: None,
-            embedding: model.embedding,
+            embedding,
             tool_radius_m: r,
             device: hapticell_core::haptics::SceneConfig::new(r).device,
             tool_start_m: [cx, cy, z_contact + 0.01],
@@ -179,7 +162,7 @@ pub fn cube_boundary(cnn: &Cnn<f64>) -> (Vec<Vec3>, Vec<u32>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hapticell_core::Grid;
+    use hapticell_core::{CnnParams, Grid, Material};
 
     #[test]
     fn demo_builds_with_fixed_bottom_and_tool_above() {

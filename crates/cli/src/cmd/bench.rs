@@ -844,25 +844,9 @@ fn sweep_row(
 /// The phantom liver network at `h` (m), lowest layer of cells fixed (on a
 /// table, as in `hapticell demo`).
 fn phantom_network<T: Real>(h: f64) -> Result<Cnn<T>> {
-    let model = hapticell_mesh::phantom::try_liver(h)
-        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
-    let grid = model
-        .to_grid(vec![Material::liver()])
-        .context("liver phantom grid")?;
-    drop(model);
-    let mut cnn = Cnn::<T>::new(grid, CnnParams::default()).context("liver network")?;
-    let z_min = cnn
-        .cells()
-        .map(|n| cnn.position(n)[2])
-        .fold(f64::INFINITY, f64::min);
-    let base: Vec<NodeId> = cnn
-        .cells()
-        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
-        .collect();
-    for n in base {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
-    Ok(cnn)
+    Ok(hapticell_mesh::phantom::on_table::<T>(h)
+        .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?
+        .cnn)
 }
 
 /// The highest cell within a spacing of the model's x-y centre, and the

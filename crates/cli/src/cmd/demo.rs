@@ -9,7 +9,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hapticell_core::{Cnn, CnnParams, Components, Material};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{ScriptedDevice, Trajectory};
 use hapticell_rt::two_loop::TwoLoopConfig;
@@ -164,36 +163,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let _lock = prepare_out_dir(&args.out, args.force)?;
 
     let h = args.spacing;
-    let model = hapticell_mesh::phantom::try_liver(h)
+    // On a table (the lowest layer of cells fixed); the tool presses the
+    // top of the right lobe's dome.
+    let hapticell_mesh::phantom::OnTable {
+        cnn, fixed, dome_m, ..
+    } = hapticell_mesh::phantom::on_table::<f64>(h)
         .map_err(|e| anyhow::anyhow!("liver phantom at spacing {h} m: {e}"))?;
-    let grid = model
-        .to_grid(vec![Material::liver()])
-        .context("liver phantom grid")?;
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).context("liver network")?;
-    // On a table: the lowest layer of cells is fixed.
-    let z_min = cnn
-        .cells()
-        .map(|n| cnn.position(n)[2])
-        .fold(f64::INFINITY, f64::min);
-    let base: Vec<_> = cnn
-        .cells()
-        .filter(|&n| cnn.position(n)[2] <= z_min + 0.5 * h)
-        .collect();
-    for &n in &base {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
-    // The tool presses the top of the right lobe's dome: the highest cell
-    // within a spacing of its x-y point.
-    let [cx, cy] = hapticell_mesh::phantom::DOME_XY_M;
-    let z_top = cnn
-        .cells()
-        .map(|n| cnn.position(n))
-        .filter(|p| (p[0] - cx).abs() <= h && (p[1] - cy).abs() <= h)
-        .map(|p| p[2])
-        .fold(f64::NEG_INFINITY, f64::max);
-    if !z_top.is_finite() {
-        bail!("the phantom has no cell under the tool");
-    }
+    let [cx, cy, z_top] = dome_m;
     let nodes = cnn.cell_count();
     let radius = 0.01;
     let z_contact = z_top + radius + 0.5 * h;
@@ -222,9 +198,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         println!(
             "demo: phantom liver, {nodes} nodes (h = {h} m, {} fixed on the table), tool r = {radius} m \
              pressing 6 mm at ({cx:.3}, {cy:.3}), {} Hz for {} s",
-            base.len(),
-            args.rate,
-            args.duration
+            fixed, args.rate, args.duration
         );
     }
     live(LiveRun {
