@@ -11,11 +11,11 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+mod common;
+
 use hapticell_rt::client::BridgeClient;
-use hapticell_rt::clock::{PinPolicy, RtPolicy};
-use hapticell_rt::device::{UdpConfig, UdpDevice};
 use hapticell_rt::protocol::StatePacket;
-use hapticell_rt::runtime::{self, RunConfig};
+use hapticell_rt::runtime;
 use hapticell_rt::sim::SpringWall;
 
 /// The child: streams z = -1 cm (1 cm into the wall) at about 1 kHz and
@@ -46,26 +46,7 @@ fn udp_client_process_drives_the_loop() {
     if std::env::var("HC_CLIENT_ADDR").is_ok() {
         return;
     }
-    let dev = UdpDevice::bind(UdpConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..UdpConfig::default()
-    })
-    .unwrap();
-    let addr = dev.local_addr().unwrap();
-    let dir = std::env::temp_dir().join(format!("hc-udp-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let csv = dir.join("force.csv");
-    let cfg = RunConfig {
-        rate_hz: 1000.0,
-        duration_s: Some(60.0),
-        force_csv: Some(csv.clone()),
-        rt: RtPolicy {
-            lock_memory: false,
-            pin: PinPolicy::Off,
-            ..RtPolicy::default()
-        },
-        ..RunConfig::default()
-    };
+    let (dev, addr, cfg, csv) = common::udp_run("hc-udp", 60.0);
     let timeout_ticks =
         ((cfg.safety.silent_timeout_s + cfg.safety.ramp_out_s) * cfg.rate_hz).round() as u64;
     let wall = SpringWall::new(0.0, 300.0); // 1 cm deep: 3 N
@@ -192,5 +173,5 @@ fn udp_client_process_drives_the_loop() {
     );
     assert_eq!(c["pairings"], 1);
     assert!(report.watchdog.counts["device_silent"] >= 1);
-    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(csv.parent().unwrap()).unwrap();
 }

@@ -9,9 +9,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use hapticell_rt::client::BridgeClient;
-use hapticell_rt::clock::{PinPolicy, RtPolicy};
-use hapticell_rt::device::{UdpConfig, UdpDevice};
-use hapticell_rt::runtime::{self, RunConfig};
+use hapticell_rt::runtime;
 use hapticell_rt::two_loop::{TwoLoopConfig, TwoLoopSim};
 
 #[test]
@@ -19,26 +17,7 @@ fn a_still_pressing_tool_keeps_its_contact_every_tick() {
     let (scene, top) = common::pressed_block();
     let dt = 1e-3;
     let sim = TwoLoopSim::start(scene, "block", TwoLoopConfig::default(), dt).unwrap();
-    let dev = UdpDevice::bind(UdpConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..UdpConfig::default()
-    })
-    .unwrap();
-    let addr = dev.local_addr().unwrap();
-    let dir = std::env::temp_dir().join(format!("hc-udp-still-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let csv = dir.join("force.csv");
-    let cfg = RunConfig {
-        rate_hz: 1000.0,
-        duration_s: Some(3.0),
-        force_csv: Some(csv.clone()),
-        rt: RtPolicy {
-            lock_memory: false,
-            pin: PinPolicy::Off,
-            ..RtPolicy::default()
-        },
-        ..RunConfig::default()
-    };
+    let (dev, addr, cfg, csv) = common::udp_run("hc-udp-still", 3.0);
     let max_step_n = cfg.safety.max_step_n(dt);
     let run = runtime::start(Box::new(sim), Box::new(dev), cfg).unwrap();
     // The bridge, as a hand: from 2 mm above first contact to 3 mm into
@@ -90,5 +69,5 @@ fn a_still_pressing_tool_keeps_its_contact_every_tick() {
         "a step of {worst} N against the limit {max_step_n} N"
     );
     assert!(rows.last().unwrap().1[2] > 0.01, "the tissue pushes back");
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(csv.parent().unwrap());
 }
