@@ -311,7 +311,7 @@ impl SimulationResult {
             let label = r.summary["dir"]
                 .as_str()
                 .map_or_else(|| format!("v{v}/"), |d| format!("{d}/"));
-            let sub = SimulationResult::new(clone_result(r), Arc::clone(&self.staging), label);
+            let sub = SimulationResult::new(r.clone(), Arc::clone(&self.staging), label);
             list.append((*v, Py::new(py, sub)?))?;
         }
         Ok(list)
@@ -341,17 +341,5 @@ impl SimulationResult {
                 .map_or(self.result.applied.len(), |p| p.1.len()),
             s["max_displacement"]
         )
-    }
-}
-
-fn clone_result(r: &RunResult) -> RunResult {
-    RunResult {
-        summary: r.summary.clone(),
-        probes: r.probes.clone(),
-        applied: r.applied.clone(),
-        reaction: r.reaction.clone(),
-        tool: r.tool.clone(),
-        runs: r.runs.iter().map(|(v, x)| (*v, clone_result(x))).collect(),
-        failure: r.failure.clone(),
     }
 }

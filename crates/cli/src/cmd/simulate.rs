@@ -320,6 +320,7 @@ pub struct ToolSample {
 
 /// The result of a run, besides its files: the series behind probes.csv,
 /// reaction.csv and tool.csv, as numbers.
+#[derive(Clone)]
 pub struct RunResult {
     /// summary.json.
     pub summary: Value,
