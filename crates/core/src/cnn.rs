@@ -202,6 +202,8 @@ pub struct Cnn<T: Real> {
     pub(crate) fast: bool,
     /// Who runs the fast kernels' chunks.
     pub(crate) exec: ExecHandle,
+    /// The multigrid hierarchies of [`crate::Method::MgCg`].
+    pub(crate) mg: crate::multigrid::step::StepCache<T>,
 }
 
 impl<T: Real> Cnn<T> {
@@ -265,6 +267,7 @@ impl<T: Real> Cnn<T> {
             plan: Plan::new(&[], &[], &[0; crate::template::NEIGHBOURS], 0, |_, _| false),
             fast: true,
             exec: ExecHandle::default(),
+            mg: Default::default(),
             templates,
         };
         cnn.load_tables();
@@ -705,6 +708,7 @@ impl<T: Real> Cnn<T> {
         self.grid.set_material(id, m)?;
         self.templates = TemplateSet::build(&self.grid, self.templates.kind);
         self.load_tables();
+        self.mg.clear();
         Ok(())
     }
 

@@ -8,6 +8,11 @@
 //!   gradients, using the cell update `D^-1 r` as the preconditioner. It has
 //!   the same fixed point and converges in about the square root of the
 //!   sweeps; outputs are saturated at the end and the count is reported.
+//! * [`Method::MgCg`] preconditions conjugate gradients with one multigrid
+//!   V-cycle of the solve's own operator ([`crate::multigrid`]), built on
+//!   its first use and kept: iterations that do not grow with the grid, for
+//!   steps of large organs (the two-loop haptics' physics thread). Where no
+//!   hierarchy can be built (`fd` templates) it relaxes as [`Method::Cg`].
 //!
 //! # The dynamic step
 //!
@@ -57,6 +62,22 @@ pub enum Method {
     Cg,
     /// Plain synchronous damped block-Jacobi sweeps of the cell equation.
     Jacobi,
+    /// Conjugate gradients preconditioned by a multigrid V-cycle.
+    MgCg,
+}
+
+impl Method {
+    /// Every method.
+    pub const ALL: [Method; 3] = [Method::Cg, Method::Jacobi, Method::MgCg];
+
+    /// The name scenarios and reports use: `cg`, `jacobi`, `mgcg`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Cg => "cg",
+            Method::Jacobi => "jacobi",
+            Method::MgCg => "mgcg",
+        }
+    }
 }
 
 /// Options of a solve.
@@ -292,12 +313,40 @@ impl<T: Real> Cnn<T> {
             Method::Cg if self.templates.kind == TemplateKind::Fd => self.relax_bicgstab(opts),
             Method::Cg => self.relax_cg(opts),
             Method::Jacobi => self.relax_jacobi(opts),
+            Method::MgCg => match self.relax_mgcg(opts) {
+                Some(report) => report,
+                None => self.relax(&SolveOptions {
+                    method: Method::Cg,
+                    ..*opts
+                }),
+            },
+        }
+    }
+
+    /// The answer when nothing (resolvable) drives the free components
+    /// (`reference`, the norm of the right-hand side over them, is below
+    /// [`flush_floor`] or not finite): zero there.
+    pub(crate) fn zero_free(&mut self, reference: f64) -> SolveReport {
+        let u = &mut self.state.u;
+        for &p in &self.lattice.cells {
+            let p = p as usize;
+            for a in 0..3 {
+                if self.fixed[p] & (1 << a) == 0 {
+                    u.c[a][p] = T::zero();
+                }
+            }
+        }
+        SolveReport {
+            iterations: 0,
+            relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
+            converged: reference.is_finite(),
+            saturated: 0,
         }
     }
 
     /// `||b - K u_D||` over the free components: the reference of the
     /// relative residual.
-    fn reference_norm(&mut self) -> f64 {
+    pub(crate) fn reference_norm(&mut self) -> f64 {
         let cells = &self.lattice.cells;
         let z = &mut self.work.z;
         for &p in cells {
@@ -325,6 +374,10 @@ impl<T: Real> Cnn<T> {
             return c.relax_cg_fast(opts);
         }
         let reference = self.reference_norm();
+        if reference <= flush_floor::<T>() || !reference.is_finite() {
+            // Nothing (resolvable) drives the free components.
+            return self.zero_free(reference);
+        }
         let Self {
             work,
             state,
@@ -346,24 +399,6 @@ impl<T: Real> Cnn<T> {
         let cells = &lattice.cells;
         let u = &mut state.u;
         let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-        if reference <= flush_floor::<T>() || !reference.is_finite() {
-            // Nothing (resolvable) drives the free components: the answer
-            // is zero there.
-            for &p in cells {
-                let p = p as usize;
-                for a in 0..3 {
-                    if fixed[p] & (1 << a) == 0 {
-                        u.c[a][p] = T::zero();
-                    }
-                }
-            }
-            return SolveReport {
-                iterations: 0,
-                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
-                converged: reference.is_finite(),
-                saturated: 0,
-            };
-        }
         let mut rel = rr.sqrt() / reference;
         let mut it = 0;
         // The recursive residual drifts from the true one in low precision:
@@ -424,6 +459,9 @@ impl<T: Real> Cnn<T> {
             return c.relax_bicgstab_fast(opts);
         }
         let reference = self.reference_norm();
+        if reference <= flush_floor::<T>() || !reference.is_finite() {
+            return self.zero_free(reference);
+        }
         let Self {
             work,
             state,
@@ -444,22 +482,6 @@ impl<T: Real> Cnn<T> {
         };
         let cells = &lattice.cells;
         let u = &mut state.u;
-        if reference <= flush_floor::<T>() || !reference.is_finite() {
-            for &p in cells {
-                let p = p as usize;
-                for a in 0..3 {
-                    if fixed[p] & (1 << a) == 0 {
-                        u.c[a][p] = T::zero();
-                    }
-                }
-            }
-            return SolveReport {
-                iterations: 0,
-                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
-                converged: reference.is_finite(),
-                saturated: 0,
-            };
-        }
         let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
         let mut rel = rr.sqrt() / reference;
         let mut it = 0;

@@ -392,3 +392,80 @@ fn bad_options_are_refused() {
     let e = TickSolver::new(&mut fd, TickOptions::method(TickMethod::MgCg)).unwrap_err();
     assert!(e.to_string().contains("symmetric"), "{e}");
 }
+
+/// `Method::MgCg` as the relaxation of dynamic steps: the same states as
+/// the cell-update CG to the tolerance, in fewer iterations on a grid where
+/// the smooth modes dominate, and the same when the time step changes
+/// (a hierarchy built for a shorter step covers the longer ones).
+#[test]
+fn mgcg_dynamic_steps_match_cg_in_fewer_iterations() {
+    let solve = |method| SolveOptions {
+        tolerance: 1e-9,
+        max_iterations: 5000,
+        method,
+    };
+    let mut cg = model::<f64>([24, 24, 12]);
+    let mut mg = cg.clone();
+    mg.prepare_mgcg(0.01, 0.02);
+    let (mut it_cg, mut it_mg) = (0, 0);
+    for dt in [0.01, 0.01, 0.01, 0.02, 0.02, 0.015] {
+        if dt != 0.01 {
+            cg.restart_history();
+            mg.restart_history();
+        }
+        let a = cg.step(dt, &solve(Method::Cg));
+        let b = mg.step(dt, &solve(Method::MgCg));
+        assert!(a.converged && b.converged, "{a:?} {b:?}");
+        it_cg += a.iterations;
+        it_mg += b.iterations;
+        let scale = cg.max_displacement_m();
+        assert!(scale > 1e-6, "the load deforms the box");
+        let worst = cg
+            .cells()
+            .map(|n| {
+                let (u, w) = (cg.displacement(n), mg.displacement(n));
+                (0..3).map(|a| (u[a] - w[a]).abs()).fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-6 * scale,
+            "dt {dt}: differs by {worst} of {scale}"
+        );
+    }
+    assert!(
+        3 * it_mg < it_cg,
+        "MG-CG {it_mg} iterations, cell-update CG {it_cg}"
+    );
+}
+
+/// Where no hierarchy can be built (`fd` templates are not symmetric),
+/// `Method::MgCg` relaxes as `Method::Cg` does (BiCGStab there).
+#[test]
+fn mgcg_falls_back_to_the_cell_update_where_multigrid_cannot_go() {
+    use hapticell_core::template::TemplateKind;
+    let grid = Grid::new_box([0.0; 3], 0.01, [8, 8, 4], Material::liver()).unwrap();
+    let params = CnnParams {
+        templates: TemplateKind::Fd,
+        ..CnnParams::default()
+    };
+    let mut a = Cnn::<f64>::new(grid, params).unwrap();
+    for c in a.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, 1e-9],
+    }) {
+        a.fix(c, Components::ALL, [0.0; 3]);
+    }
+    let top = a.nearest_cell([0.04, 0.04, 0.04]).unwrap();
+    a.set_force(top, [0.0, 0.0, -0.01]);
+    let mut b = a.clone();
+    let opts = |method| SolveOptions {
+        tolerance: 1e-8,
+        max_iterations: 10_000,
+        method,
+    };
+    let ra = a.step(0.01, &opts(Method::Cg));
+    let rb = b.step(0.01, &opts(Method::MgCg));
+    assert!(ra.converged && rb.converged);
+    assert_eq!(ra.iterations, rb.iterations);
+    assert_eq!(a.displacement(top), b.displacement(top));
+}

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use hapticell_core::haptics::{self, DeviceSpec, SceneConfig, TickOutput, TwoRateScene};
-use hapticell_core::{Components, Region};
+use hapticell_core::{Components, Method, Region};
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -104,7 +104,7 @@ fn support_region(support: &Support, model: &Model) -> PyResult<Region> {
 #[pymethods]
 impl HapticScene {
     #[new]
-    #[pyo3(signature = (model, material, tool_radius_m, *, support=Some(Support::Name("bottom".into())), device="falcon", physics_period_ticks=1, iterations=25, tolerance=1e-6))]
+    #[pyo3(signature = (model, material, tool_radius_m, *, support=Some(Support::Name("bottom".into())), device="falcon", physics_period_ticks=1, iterations=25, tolerance=1e-6, method=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: &Model,
@@ -115,6 +115,7 @@ impl HapticScene {
         physics_period_ticks: u32,
         iterations: usize,
         tolerance: f64,
+        method: Option<&str>,
     ) -> PyResult<Self> {
         let mut cnn = model.cnn.clone();
         cnn.set_material(0, material.inner)
@@ -146,6 +147,19 @@ impl HapticScene {
         }
         cfg.solve.max_iterations = iterations;
         cfg.solve.tolerance = tolerance;
+        // The physics steps of two rates relax as `hapticell run`'s do.
+        cfg.solve.method = match method {
+            None if physics_period_ticks > 1 => Method::MgCg,
+            None => Method::Cg,
+            Some(name) => Method::ALL
+                .into_iter()
+                .find(|m| m.name() == name)
+                .ok_or_else(|| {
+                    PyValueError::new_err(format!(
+                        "method = {name:?}: use \"cg\", \"mgcg\" or \"jacobi\""
+                    ))
+                })?,
+        };
         let scene =
             haptics::HapticScene::new(cnn, cfg).map_err(|e| SceneError::new_err(e.to_string()))?;
         let engine = match physics_period_ticks {

@@ -237,6 +237,13 @@ impl TwoLoopSim {
         } else {
             None
         };
+        if scene.config().solve.method == hapticell_core::Method::MgCg {
+            // The hierarchies take many operator applications to build:
+            // here, not in the first steps (which the stall timeout watches).
+            scene
+                .cnn_mut()
+                .prepare_mgcg(config.period_s, config.max_period_s);
+        }
         let renderer = ForceRenderer::for_scene(&scene);
         let nodes = scene.cnn().cell_count();
         let rest_loads: Vec<_> = {

@@ -50,11 +50,11 @@ pub struct DemoArgs {
     #[arg(long)]
     pub force: bool,
 
-    /// Cube edge of the phantom (m); the default 6 mm gives 7,079 nodes,
-    /// for the two loops (with --single-rate use 0.02: 302 nodes).
+    /// Cube edge of the phantom (m); the default 4 mm gives about 24,000
+    /// nodes, for the two loops (with --single-rate use 0.02).
     #[arg(
         long,
-        default_value_t = 0.006,
+        default_value_t = 0.004,
         value_name = "H",
         allow_negative_numbers = true
     )]
@@ -69,10 +69,11 @@ pub struct DemoArgs {
     )]
     pub rate: f64,
 
-    /// Relaxation iterations per step at most (a physics step with two
-    /// loops, a tick with --single-rate).
-    #[arg(long, default_value_t = 10, value_name = "N")]
-    pub iterations: usize,
+    /// Relaxation iterations per step at most (default: 4
+    /// multigrid-preconditioned CG iterations per physics step with two
+    /// loops, 25 CG iterations per tick with --single-rate).
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
 
     /// Step the whole network inside every haptic tick (the loop's rate is
     /// the physics' rate: use a coarse --spacing such as 0.02). Default: two
@@ -184,11 +185,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
             tick_s: 1.0 / args.rate,
         }
     };
+    let iterations = args.iterations.unwrap_or(loops.iterations(25));
     let (sim, spec) = make_scene_on(
         cnn,
         radius,
         "falcon",
-        args.iterations,
+        iterations,
         [0.0; 3],
         "demo liver",
         loops,
@@ -219,7 +221,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         extra: vec![(
             "demo".into(),
             json!({"spacing_m": h, "nodes": nodes, "tool_radius_m": radius, "press_depth_m": 0.006,
-                   "iterations_per_tick": args.iterations, "path": keys}),
+                   "iterations_per_tick": iterations, "path": keys}),
         )],
         stop: Stop::CtrlC,
     })?;

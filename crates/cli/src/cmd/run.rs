@@ -16,7 +16,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hapticell_core::haptics::{self, HapticScene, SceneConfig, Stage};
+use hapticell_core::haptics::{self, HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, Stage};
 use hapticell_core::{Cnn, Real};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDevice};
@@ -83,10 +83,11 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE", conflicts_with_all = ["device", "record"])]
     pub replay: Option<PathBuf>,
 
-    /// Relaxation iterations per tick at most (the tick's work budget;
-    /// default: the scenario's `max_iterations`, capped at 25). At least 2:
-    /// one CG iteration per tick lets a fine model run away
-    /// (`hapticell_core::haptics::MIN_TICK_ITERATIONS`).
+    /// Relaxation iterations per physics step at most (default: the
+    /// scenario's `max_iterations`, capped at 4 multigrid-preconditioned CG
+    /// iterations with two loops, at 25 CG iterations per tick with
+    /// --single-rate). At least 2: one iteration per tick lets a fine model
+    /// run away (`hapticell_core::haptics::MIN_TICK_ITERATIONS`).
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
 
@@ -185,12 +186,13 @@ pub enum Loops {
 impl Loops {
     /// Relaxation iterations per step: a single-rate tick gets the
     /// scenario's budget capped at 25 (it must fit the tick), a physics
-    /// step the scenario's budget capped at 10 (so that a step of a large
-    /// model stays near its period; warm-started from the last step).
+    /// step the scenario's budget capped at
+    /// [`REALTIME_PHYSICS_SOLVE`]'s (so that a step of a large model stays
+    /// near its period; warm-started from the last step).
     pub fn iterations(&self, scenario_max: usize) -> usize {
         match self {
             Loops::SingleRate { .. } => scenario_max.min(25),
-            Loops::Two { .. } => scenario_max.min(10),
+            Loops::Two { .. } => scenario_max.min(REALTIME_PHYSICS_SOLVE.max_iterations),
         }
     }
 }
@@ -234,6 +236,9 @@ pub fn make_scene_on<T: Real>(
 ) -> Result<(Box<dyn Simulation>, hapticell_rt::device::DeviceSpec)> {
     let mut cfg = SceneConfig::new(radius_m);
     cfg.device = haptics::DeviceSpec::preset(device).unwrap_or_else(haptics::DeviceSpec::falcon);
+    if let Loops::Two { .. } = loops {
+        cfg.solve = REALTIME_PHYSICS_SOLVE;
+    }
     cfg.solve.max_iterations = iterations.max(1);
     cfg.pipeline.scene_offset_m = offset_m;
     let spec = cfg.device;

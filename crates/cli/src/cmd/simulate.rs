@@ -508,6 +508,9 @@ fn simulate(
                     cfg.device = DeviceSpec::preset(&tool.device)
                         .expect("the device name was checked at load");
                     cfg.solve = model.options;
+                    if sc.physics_period_steps.is_some() {
+                        cfg.solve.method = sc.physics_method;
+                    }
                     let scene = HapticScene::new(model.cnn.clone(), cfg).map_err(|e| {
                         sc.source
                             .error(&t.key, format!("cannot set up the tool: {e}"))
@@ -725,10 +728,7 @@ fn warn_saturated(cnn: &Cnn<f64>, count: u64, what: &str) {
 }
 
 fn method_name(sc: &Scenario) -> &'static str {
-    match sc.method {
-        hapticell_core::Method::Cg => "cg",
-        hapticell_core::Method::Jacobi => "jacobi",
-    }
+    sc.method.name()
 }
 
 /// The fraction of the first `[[displacement]]` reached at `t_s` (1 if none).

@@ -239,6 +239,10 @@ pub struct Scenario {
     pub max_iterations: usize,
     /// The relaxation scheme.
     pub method: Method,
+    /// The relaxation of the physics steps with `[haptics] physics_period`:
+    /// `method` where the file names one, else [`Method::MgCg`] (as the
+    /// physics thread of `hapticell run`; `jacobi` for `fd` templates).
+    pub physics_method: Method,
     /// Probes.
     pub probes: Vec<Placed<Probe>>,
     /// Region materials, later entries win.
@@ -495,6 +499,11 @@ impl Scenario {
         let method = match (rs.method, templates) {
             (Some(raw::RawMethod::Cg), _) | (None, TemplateKind::Hex) => Method::Cg,
             (Some(raw::RawMethod::Jacobi), _) | (None, TemplateKind::Fd) => Method::Jacobi,
+            (Some(raw::RawMethod::Mgcg), _) => Method::MgCg,
+        };
+        let physics_method = match (rs.method, templates) {
+            (None, TemplateKind::Hex) => Method::MgCg,
+            _ => method,
         };
         let dynamic = matches!(solve, Solve::Dynamic { .. });
 
@@ -763,6 +772,7 @@ impl Scenario {
             tolerance,
             max_iterations,
             method,
+            physics_method,
             probes,
             region_materials,
             sweep_velocities,

@@ -232,7 +232,7 @@ pub enum SolveKind {
     Dynamic,
 }
 
-/// `method = "cg" | "jacobi"`.
+/// `method = "cg" | "jacobi" | "mgcg"`.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum RawMethod {
@@ -240,6 +240,8 @@ pub enum RawMethod {
     Cg,
     /// Plain CNN relaxation.
     Jacobi,
+    /// Conjugate gradients preconditioned by a multigrid V-cycle.
+    Mgcg,
 }
 
 /// `[solve]`.

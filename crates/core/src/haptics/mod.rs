@@ -34,4 +34,6 @@ pub use scene::{
     TickOutput,
 };
 pub use timing::{Stage, StageClock, StageTimer, StageTimes};
-pub use two_rate::{ContactModel, ForceRenderer, PhysicsSide, TwoRateScene};
+pub use two_rate::{
+    ContactModel, ForceRenderer, PhysicsSide, REALTIME_PHYSICS_SOLVE, TwoRateScene,
+};

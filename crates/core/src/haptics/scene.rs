@@ -366,7 +366,7 @@ impl<T: Real> HapticScene<T> {
             // this fails to compile if the constant moves without them.
             const _: () = assert!(MIN_TICK_ITERATIONS.0 == 2 && MIN_TICK_ITERATIONS.1 == 3);
             let (least, why) = match config.solve.method {
-                Method::Cg => (
+                Method::Cg | Method::MgCg => (
                     MIN_TICK_ITERATIONS.0,
                     "must be at least 2 for dynamic CG ticks: one iteration per tick lets the extrapolated warm start grow the error until the tissue runs away (see MIN_TICK_ITERATIONS)",
                 ),

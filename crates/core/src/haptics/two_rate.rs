@@ -78,6 +78,7 @@
 
 use crate::cnn::{Cnn, NodeId};
 use crate::real::Real;
+use crate::solver::{Method, SolveOptions};
 
 use super::collision::dist2;
 use super::force::ForcePipeline;
@@ -87,6 +88,21 @@ use super::scene::{Fault, HapticScene, TickOutput};
 /// Surface cells near the tool that a [`ContactModel`] carries for contact
 /// between physics steps.
 pub const PATCH_CELLS: usize = 32;
+
+/// The relaxation of a physics step in real time (`hapticell run`, the
+/// demo): conjugate gradients preconditioned by a multigrid V-cycle
+/// ([`Method::MgCg`]), whose iterations do not grow with the organ, to a
+/// relative residual of 1e-3 (about what f32 resolves on a large organ,
+/// `docs/solver.md`), at most 4 iterations, so that a step of a
+/// 50,000-node liver stays near its period (`hapticell run
+/// scenarios/bench/liver-smooth-1khz.toml` reports the steps' times; the
+/// cell-update CG leaves that liver's smooth modes unconverged and its
+/// force twice too stiff, `validation/two_rate_compare.py`).
+pub const REALTIME_PHYSICS_SOLVE: SolveOptions = SolveOptions {
+    tolerance: 1e-3,
+    max_iterations: 4,
+    method: Method::MgCg,
+};
 
 /// `s_0` of the secant update's weight, in grid spacings: a tool motion of
 /// this much between two steps updates the stiffness estimate halfway.

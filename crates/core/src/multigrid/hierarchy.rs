@@ -172,6 +172,9 @@ pub struct Hierarchy<T: Real> {
     pub(crate) fine_cells: usize,
     /// `(cv, cm)` of the fine operator the hierarchy was built for.
     pub(crate) coeffs: (f64, f64),
+    /// `fine_lambda_max` bounds the fine spectrum for the coefficients from
+    /// these up to `coeffs` (see `multigrid::step`).
+    pub(crate) tuned_down_to: (f64, f64),
 }
 
 /// Largest number of coarsest-level unknowns solved densely.
@@ -261,6 +264,7 @@ impl<T: Real> Hierarchy<T> {
             opts: *opts,
             fine_cells,
             coeffs,
+            tuned_down_to: coeffs,
         };
         h.fine_lambda_max = {
             let n = cnn.lattice.len();

@@ -43,6 +43,7 @@ pub mod chebyshev;
 pub mod cycle;
 pub(crate) mod elementwise;
 pub mod hierarchy;
+pub(crate) mod step;
 pub mod tick;
 pub mod transfer;
 
@@ -58,6 +59,7 @@ use crate::real::Real;
 
 pub use cycle::Smoother;
 pub use hierarchy::{Hierarchy, HierarchyOptions};
+pub use step::{COVER_CM, COVER_CV};
 pub use tick::{ResidualTicks, TickMethod, TickOptions, TickReport, TickSolver, residual_ticks};
 
 /// Why a hierarchy or a tick solver could not be built.
@@ -102,10 +104,12 @@ pub(crate) fn fine_view<T: Real>(cnn: &Cnn<T>) -> cycle::View<'_, T> {
     }
 }
 
-/// The fine view, the static right-hand side (the external force) and the
-/// displacement, borrowed together.
+/// The fine view, a right-hand side and the displacement, borrowed
+/// together: the bias of the current solve or step with `bias`, else the
+/// static one (the external force).
 pub(crate) fn fine_parts<T: Real>(
     cnn: &mut Cnn<T>,
+    bias: bool,
 ) -> (cycle::View<'_, T>, &Field3<T>, &mut Field3<T>) {
     let Cnn {
         effective,
@@ -115,6 +119,7 @@ pub(crate) fn fine_parts<T: Real>(
         block_inv,
         diag_inv,
         force,
+        bias: step_bias,
         state,
         plan,
         fast,
@@ -137,7 +142,7 @@ pub(crate) fn fine_parts<T: Real>(
             plan: fast.then_some(&*plan),
             exec: exec.get(),
         },
-        force,
+        if bias { step_bias } else { force },
         &mut state.u,
     )
 }

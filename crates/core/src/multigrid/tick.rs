@@ -28,7 +28,6 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::cnn::Cnn;
-use crate::field::Field3;
 use crate::kernel;
 use crate::real::Real;
 use crate::template::TemplateKind;
@@ -36,6 +35,7 @@ use crate::template::TemplateKind;
 use super::chebyshev::{ChebyshevState, lanczos_bounds};
 use super::cycle::{WorkCount, vcycle_fine};
 use super::elementwise::{self, Layout};
+use super::step::{Iteration, MgCgVectors, mgcg_iteration};
 use super::{Hierarchy, HierarchyOptions, MgError, fine_parts, fine_view};
 
 /// The relaxation a [`TickSolver`] runs.
@@ -139,13 +139,7 @@ pub struct TickSolver<T: Real> {
     hierarchy: Option<Hierarchy<T>>,
     cheb: ChebyshevState,
     omega: f64,
-    r: Field3<T>,
-    x: Field3<T>,
-    t: Field3<T>,
-    d: Field3<T>,
-    p: Field3<T>,
-    q: Field3<T>,
-    r_old: Field3<T>,
+    s: MgCgVectors<T>,
     /// `z_old . r_old` of the last CG step; `None` starts a new direction.
     rz_old: Option<f64>,
     fine_cells: usize,
@@ -167,7 +161,6 @@ impl<T: Real> TickSolver<T> {
         }
         cnn.set_coefficients(0.0, 0.0);
         let n = cnn.lattice.len();
-        let z = || Field3::zeros(n);
         let mut s = Self {
             opts,
             hierarchy: None,
@@ -177,13 +170,7 @@ impl<T: Real> TickSolver<T> {
                 rho: None,
             },
             omega: 1.0,
-            r: z(),
-            x: z(),
-            t: z(),
-            d: z(),
-            p: z(),
-            q: z(),
-            r_old: z(),
+            s: MgCgVectors::new(n),
             rz_old: None,
             fine_cells: cnn.cell_count(),
             layout: Layout::new(&cnn.plan, &cnn.tpl),
@@ -191,13 +178,14 @@ impl<T: Real> TickSolver<T> {
         match opts.method {
             TickMethod::Jacobi | TickMethod::Chebyshev => {
                 let v = fine_view(cnn);
+                let w = &mut s.s;
                 let (lmin, lmax) = lanczos_bounds(
                     &v,
                     opts.lanczos_steps,
-                    &mut s.r,
-                    &mut s.x,
-                    &mut s.p,
-                    &mut s.q,
+                    &mut w.r,
+                    &mut w.x,
+                    &mut w.p,
+                    &mut w.q,
                 );
                 // Ritz values lie inside the spectrum: widen the top.
                 let lmax = 1.05 * lmax;
@@ -262,25 +250,25 @@ impl<T: Real> TickSolver<T> {
         let fine_cells = self.fine_cells as f64;
         let mut count = WorkCount::default();
         let k = self.opts.steps_per_tick;
-        let (v, f, u) = fine_parts(cnn);
+        let (v, f, u) = fine_parts(cnn, false);
         let cells = v.op.cells;
         let mut start = f64::NAN;
         match self.opts.method {
             TickMethod::Jacobi => {
                 let omega = T::of(self.omega);
                 for s in 0..k {
-                    let rr = v.residual(f, u, &mut self.r);
+                    let rr = v.residual(f, u, &mut self.s.r);
                     count.cell_applies += fine_cells;
                     if s == 0 {
                         start = rr.sqrt();
                     }
-                    v.precondition_in_place(&mut self.r);
-                    kernel::axpy(cells, omega, &self.r, u);
+                    v.precondition_in_place(&mut self.s.r);
+                    kernel::axpy(cells, omega, &self.s.r, u);
                 }
             }
             TickMethod::Chebyshev => {
                 for s in 0..k {
-                    let rr = self.cheb.step(&v, f, u, &mut self.r, &mut self.d);
+                    let rr = self.cheb.step(&v, f, u, &mut self.s.r, &mut self.s.d);
                     count.cell_applies += fine_cells;
                     if s == 0 {
                         start = rr.sqrt();
@@ -290,7 +278,7 @@ impl<T: Real> TickSolver<T> {
             TickMethod::VCycle => {
                 let h = self.hierarchy.as_mut().expect("built in new");
                 for s in 0..k {
-                    let rr = v.residual(f, u, &mut self.r);
+                    let rr = v.residual(f, u, &mut self.s.r);
                     count.cell_applies += fine_cells;
                     if s == 0 {
                         start = rr.sqrt();
@@ -298,71 +286,29 @@ impl<T: Real> TickSolver<T> {
                     vcycle_fine(
                         h,
                         &v,
-                        &self.r,
-                        &mut self.x,
-                        &mut self.t,
-                        &mut self.d,
+                        &self.s.r,
+                        &mut self.s.x,
+                        &mut self.s.t,
+                        &mut self.s.d,
                         &mut count,
                     );
-                    elementwise::axpy(&self.layout, T::one(), &self.x, u);
+                    elementwise::axpy(&self.layout, T::one(), &self.s.x, u);
                 }
             }
             TickMethod::MgCg => {
                 let h = self.hierarchy.as_mut().expect("built in new");
-                let lay = &self.layout;
                 if self.opts.recompute_residual || self.rz_old.is_none() {
-                    let rr = v.residual(f, u, &mut self.r);
+                    let rr = v.residual(f, u, &mut self.s.r);
                     count.cell_applies += fine_cells;
                     start = rr.sqrt();
                 } else {
-                    start = v.dot(&self.r, &self.r).sqrt();
+                    start = v.dot(&self.s.r, &self.s.r).sqrt();
                 }
                 for _ in 0..k {
-                    vcycle_fine(
-                        h,
-                        &v,
-                        &self.r,
-                        &mut self.x,
-                        &mut self.t,
-                        &mut self.d,
-                        &mut count,
-                    );
-                    let z = &self.x;
-                    let (rz, zr_old) = elementwise::dot2(lay, z, &self.r, &self.r_old);
-                    let beta = match self.rz_old {
-                        Some(old) if old > 0.0 => ((rz - zr_old) / old).max(0.0),
-                        _ => 0.0,
-                    };
-                    // p = z + beta p, masked to the current free components,
-                    // and r . p.
-                    let rp = elementwise::xpby_masked_dot(
-                        lay,
-                        v.fixed,
-                        z,
-                        T::of(beta),
-                        &mut self.p,
-                        &self.r,
-                    );
-                    let pq = v.apply_dot(&self.p, &mut self.q);
-                    count.cell_applies += fine_cells;
-                    if !(pq > 0.0 && pq.is_finite() && rp.is_finite()) {
-                        // Converged to round-off, or broke down: start afresh.
-                        self.rz_old = None;
+                    let it = mgcg_iteration(h, &v, u, &mut self.s, &mut self.rz_old, &mut count);
+                    if it == Iteration::BrokeDown {
                         break;
                     }
-                    let alpha = rp / pq;
-                    // u += alpha p; r_old = r, r = r_old - alpha q
-                    std::mem::swap(&mut self.r, &mut self.r_old);
-                    elementwise::cg_update(
-                        lay,
-                        T::of(alpha),
-                        &self.p,
-                        &self.q,
-                        u,
-                        &self.r_old,
-                        &mut self.r,
-                    );
-                    self.rz_old = Some(rz);
                 }
             }
         }
@@ -388,7 +334,7 @@ impl<T: Real> TickSolver<T> {
     pub fn relative_residual(&mut self, cnn: &mut Cnn<T>) -> f64 {
         cnn.set_coefficients(0.0, 0.0);
         cnn.apply_targets();
-        let (v, f, u) = fine_parts(cnn);
+        let (v, f, u) = fine_parts(cnn, false);
         let (mut rr, mut reference) = (0.0f64, 0.0f64);
         for &p in v.op.cells {
             let p = p as usize;

@@ -98,6 +98,7 @@ class HapticScene:
         physics_period_ticks: int = 1,
         iterations: int = 25,
         tolerance: float = 1e-6,
+        method: Literal["cg", "mgcg", "jacobi"] | None = None,
     ) -> None: ...
     def tick(self, tool_position_m: _Vec3, dt_s: float = 0.001) -> npt.NDArray[np.float64]:
         """The force to render, (3,), N."""
