@@ -712,6 +712,40 @@ impl<T: Real> Cnn<T> {
         Ok(())
     }
 
+    /// The same network in precision `U`: rebuilt from its grid with the
+    /// same templates, displacement scale, constraints, prescribed values
+    /// and external forces, at rest (the state is not copied).
+    ///
+    /// ```
+    /// use hapticell_core::{Cnn, CnnParams, Components, Grid, Material};
+    /// let grid = Grid::new_box([0.0; 3], 0.01, [4, 4, 4], Material::liver()).unwrap();
+    /// let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+    /// let n = cnn.nearest_cell([0.0; 3]).unwrap();
+    /// cnn.fix(n, Components::ALL, [0.0; 3]);
+    /// let fast = cnn.converted::<f32>().unwrap();
+    /// assert_eq!(fast.fixed(n), Components::ALL);
+    /// ```
+    pub fn converted<U: Real>(&self) -> Result<Cnn<U>, CnnError> {
+        let mut cnn = Cnn::<U>::new(
+            self.grid.clone(),
+            CnnParams {
+                templates: self.templates.kind,
+                displacement_scale_m: Some(self.displacement_scale_m()),
+            },
+        )?;
+        for n in self.cells() {
+            let c = self.fixed(n);
+            if c != Components::NONE {
+                cnn.fix(n, c, self.displacement(n));
+            }
+            let f = self.force(n);
+            if f != [0.0; 3] {
+                cnn.set_force(n, f);
+            }
+        }
+        Ok(cnn)
+    }
+
     /// Applies the prescribed values to the fixed components of `u`.
     pub(crate) fn apply_targets(&mut self) {
         for &p in &self.lattice.cells {

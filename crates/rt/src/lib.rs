@@ -38,4 +38,4 @@ pub mod workers;
 
 pub use runtime::{Control, RtError, RunConfig, RunReport, Running, start};
 pub use safety::SafetyConfig;
-pub use sim::{SimOutput, Simulation};
+pub use sim::{SimOutput, Simulation, TissueState};

@@ -32,13 +32,13 @@
 
 use std::sync::Arc;
 
-use hapticell_core::Real;
 use hapticell_core::exec::ExecHandle;
 use hapticell_core::haptics::HapticScene;
 use hapticell_core::haptics::timing::StageTimes;
+use hapticell_core::{Material, Real};
 
 use crate::device::DeviceInput;
-use crate::sim::{SimOutput, Simulation};
+use crate::sim::{SimOutput, Simulation, TissueState};
 use crate::workers::{Pool, PoolError};
 
 /// A [`HapticScene`] as the runtime's simulation.
@@ -52,6 +52,8 @@ pub struct SceneSim<T: Real> {
     rest_loads_n: Vec<(hapticell_core::NodeId, [f64; 3])>,
     /// The stage times of the last tick (ns).
     last_stage_times: StageTimes,
+    /// Held cells and indentation (m) of the last tick.
+    last_contact: (usize, f64),
 }
 
 impl<T: Real> SceneSim<T> {
@@ -67,6 +69,7 @@ impl<T: Real> SceneSim<T> {
             runaway_check: true,
             rest_loads_n: Vec::new(),
             last_stage_times: StageTimes::default(),
+            last_contact: (0, 0.0),
         };
         s.keep_current_loads();
         s
@@ -140,6 +143,7 @@ impl<T: Real> Simulation for SceneSim<T> {
         }
         let o = self.scene.tick(input.position_m, dt_s);
         self.last_stage_times = o.stage_times;
+        self.last_contact = (o.contacts, o.indentation_m);
         SimOutput {
             force_n: o.force_n,
             contact: o.contact,
@@ -162,6 +166,23 @@ impl<T: Real> Simulation for SceneSim<T> {
 
     fn nodes(&self) -> usize {
         self.scene.cnn().cell_count()
+    }
+
+    fn tissue(&self) -> Option<TissueState> {
+        Some(TissueState {
+            contacts: self.last_contact.0,
+            indentation_m: self.last_contact.1,
+            metrics: *self.scene.metrics(),
+            fault: self.scene.fault(),
+        })
+    }
+
+    fn set_material(&mut self, id: u16, material: Material) -> bool {
+        self.scene.cnn_mut().set_material(id, material).is_ok()
+    }
+
+    fn reset_metrics(&mut self) {
+        self.scene.reset_metrics();
     }
 
     /// The scene's stage times of the last tick (kept through a reset, so

@@ -3,7 +3,9 @@
 //! `hapticell_core`'s haptic scene lives in [`crate::scene`], and
 //! [`SpringWall`] is a tiny stand-in for tests and timing the runtime alone.
 
+use hapticell_core::Material;
 use hapticell_core::haptics::timing::StageTimes;
+use hapticell_core::haptics::{Fault, SessionMetrics};
 
 use crate::device::DeviceInput;
 use crate::stats::Percentiles;
@@ -26,6 +28,19 @@ pub struct SimOutput {
     /// haptics): the safety stage ramps the force to zero, as for a silent
     /// device, until fresh data comes again.
     pub stalled: bool,
+}
+
+/// The tissue as the last tick left it, for displays (the viewer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TissueState {
+    /// Cells held by the tool.
+    pub contacts: usize,
+    /// Indentation depth (m).
+    pub indentation_m: f64,
+    /// The session metrics of the rendered force.
+    pub metrics: SessionMetrics,
+    /// A fault latched by the scene.
+    pub fault: Option<Fault>,
 }
 
 /// A simulation the haptic thread can step. `tick` runs inside the haptic
@@ -74,6 +89,23 @@ pub trait Simulation: Send {
     fn model_age_ticks(&self) -> Option<Percentiles> {
         None
     }
+    /// The tissue after the last tick, for a simulation of one (`None`,
+    /// the default, for others). Called on the haptic thread: must not
+    /// allocate.
+    fn tissue(&self) -> Option<TissueState> {
+        None
+    }
+    /// Replaces material `id` of the tissue (live material controls):
+    /// inside this call for a network stepped in the tick (which may then
+    /// overrun once: the templates are rebuilt), before the next step for
+    /// a physics thread. `false` (the default) when the simulation has no
+    /// such material.
+    fn set_material(&mut self, id: u16, material: Material) -> bool {
+        let _ = (id, material);
+        false
+    }
+    /// Starts the session metrics afresh (the default does nothing).
+    fn reset_metrics(&mut self) {}
 }
 
 /// A flat elastic wall `z < wall_z_m` with stiffness and damping: force

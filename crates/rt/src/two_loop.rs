@@ -48,19 +48,20 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use hapticell_core::Real;
 use hapticell_core::exec::ExecHandle;
 use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{
     ContactModel, Fault, ForceRenderer, HapticScene, PhysicsSide, TickOutput,
 };
+use hapticell_core::{Material, Method, Real};
 use serde::Serialize;
 
 use crate::device::DeviceInput;
-use crate::sim::{SimOutput, Simulation};
+use crate::sim::{SimOutput, Simulation, TissueState};
 use crate::stats::{Histogram, Percentiles};
 use crate::triple::{self, Reader, Writer};
 use crate::workers::{Pool, PoolError};
@@ -176,6 +177,10 @@ pub struct TwoLoopSim {
     last_stage_times: StageTimes,
     report: Option<PhysicsReport>,
     config: TwoLoopConfig,
+    /// Material changes for the physics thread.
+    materials: Sender<(u16, Material)>,
+    /// Held cells, indentation (m) and fault of the last tick.
+    last_contact: (usize, f64, Option<Fault>),
 }
 
 impl std::fmt::Debug for TwoLoopSim {
@@ -237,13 +242,7 @@ impl TwoLoopSim {
         } else {
             None
         };
-        if scene.config().solve.method == hapticell_core::Method::MgCg {
-            // The hierarchies take many operator applications to build:
-            // here, not in the first steps (which the stall timeout watches).
-            scene
-                .cnn_mut()
-                .prepare_mgcg(config.period_s, config.max_period_s);
-        }
+        prepare(&mut scene, &config);
         let renderer = ForceRenderer::for_scene(&scene);
         let nodes = scene.cnn().cell_count();
         let rest_loads: Vec<_> = {
@@ -258,6 +257,7 @@ impl TwoLoopSim {
         let (field_w, field) = triple::triple_buffer(vec![0.0f32; 3 * nodes]);
         let shared = Arc::new(Shared::default());
         let physics = PhysicsSide::new(scene);
+        let (materials, materials_r) = channel();
         let sh = shared.clone();
         let threads = config.threads;
         let thread = std::thread::Builder::new()
@@ -271,6 +271,7 @@ impl TwoLoopSim {
                     field: field_w,
                     shared: sh,
                     rest_loads,
+                    materials: materials_r,
                     config,
                     threads,
                 })
@@ -292,6 +293,8 @@ impl TwoLoopSim {
             last_stage_times: StageTimes::default(),
             report: None,
             config,
+            materials,
+            last_contact: (0, 0.0, None),
         })
     }
 
@@ -338,6 +341,7 @@ impl Simulation for TwoLoopSim {
         self.age.record(age.saturating_mul(1000));
         let stalled = self.ever_model && age > self.stall_ticks;
         self.last_stage_times = out.stage_times;
+        self.last_contact = (out.contacts, out.indentation_m, out.fault);
         SimOutput {
             force_n: out.force_n,
             contact: out.contact,
@@ -387,6 +391,38 @@ impl Simulation for TwoLoopSim {
     fn model_age_ticks(&self) -> Option<Percentiles> {
         Some(self.age.summary_us())
     }
+
+    fn tissue(&self) -> Option<TissueState> {
+        let (contacts, indentation_m, fault) = self.last_contact;
+        Some(TissueState {
+            contacts,
+            indentation_m,
+            metrics: *self.renderer.metrics(),
+            fault,
+        })
+    }
+
+    /// Queued for the physics thread, which applies it before its next
+    /// step (and builds the solver's hierarchy again: the stall timeout
+    /// may ramp the force out meanwhile on a large model).
+    fn set_material(&mut self, id: u16, material: Material) -> bool {
+        self.materials.send((id, material)).is_ok()
+    }
+
+    fn reset_metrics(&mut self) {
+        self.renderer.reset_metrics();
+    }
+}
+
+/// Readies `scene`'s solver for the physics steps of `config`: the
+/// multigrid hierarchy takes many operator applications to build, so it
+/// is built here, not in the steps the stall timeout watches.
+fn prepare<T: Real>(scene: &mut HapticScene<T>, config: &TwoLoopConfig) {
+    if scene.config().solve.method == Method::MgCg {
+        scene
+            .cnn_mut()
+            .prepare_mgcg(config.period_s, config.max_period_s);
+    }
 }
 
 /// What the physics thread owns.
@@ -398,6 +434,7 @@ struct PhysicsLoop<T: Real> {
     field: Writer<Vec<f32>>,
     shared: Arc<Shared>,
     rest_loads: Vec<(hapticell_core::NodeId, [f64; 3])>,
+    materials: Receiver<(u16, Material)>,
     config: TwoLoopConfig,
     threads: usize,
 }
@@ -430,6 +467,13 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
                 cnn.set_force(n, f);
             }
             next_start = None;
+        }
+        let mut changed = false;
+        while let Ok((id, m)) = p.materials.try_recv() {
+            changed |= p.physics.scene_mut().cnn_mut().set_material(id, m).is_ok();
+        }
+        if changed {
+            prepare(p.physics.scene_mut(), &p.config);
         }
         let c = *p.tool.read();
         if p.shared.paused.load(Ordering::Acquire) {

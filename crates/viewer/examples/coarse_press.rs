@@ -13,6 +13,7 @@ use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig};
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material};
 use hapticell_rt::Simulation;
 use hapticell_rt::device::DeviceInput;
+use hapticell_rt::scene::SceneSim;
 use hapticell_viewer::session::{ToolLimiter, ViewerSim};
 
 fn main() {
@@ -56,7 +57,6 @@ fn run(
         cfg.solve.tolerance = 1e-8;
     }
     let scene = HapticScene::new(cnn, cfg).expect("scene");
-    let probe = scene.cnn().nearest_cell([0.5, 0.5, 0.5]).expect("probe");
     let start = [0.5, 0.5, 0.5 + r + 0.05 + 0.02];
     let end = [start[0], start[1], start[2] - depth_m];
     let limiter = if limit {
@@ -64,7 +64,8 @@ fn run(
     } else {
         ToolLimiter::with_limits(start, 0.0, 0.0)
     };
-    let (mut sim, _tx, _extras) = ViewerSim::new(scene, probe, limiter);
+    let (mut sim, _tx, mut extras) =
+        ViewerSim::new(Box::new(SceneSim::new(scene, "cube")), limiter);
     let frames = 130u64;
     let ticks_per_frame = (1000.0 / fps).round() as u64;
     let (mut peak, mut contact_ticks, mut last) = (0.0f64, 0u64, None);
@@ -85,7 +86,7 @@ fn run(
         }
     }
     let (contact, f) = last.expect("ticks");
-    let held = sim.scene().held().len();
+    let held = extras.read().tissue.map_or(0, |t| t.contacts);
     (
         contact,
         held,

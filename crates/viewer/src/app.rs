@@ -17,7 +17,7 @@ use crate::geometry::{MeshData, Vertex, append_arrow, colormap, smooth_normals, 
 use crate::model::VisualModel;
 use crate::profile::{FrameProfile, FrameTimes};
 use crate::render::{SceneCallback, SceneFrame};
-use crate::session::{Command, Frame, HapticSession};
+use crate::session::{Command, Frame, HapticSession, Loops};
 use crate::setup::Setup;
 use crate::{Loader, ViewerOptions};
 
@@ -106,7 +106,7 @@ impl ViewerApp {
         loader: Option<Loader>,
         shot_result: ShotResult,
     ) -> Result<Self, String> {
-        let (visual, session, material) = open(&setup, opts.rate_hz)?;
+        let (visual, session, material) = open(&setup, opts.rate_hz, opts.loops)?;
         let (lo, hi) = visual.bounds_m;
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
         let mut camera = OrbitCamera::framing(lo, hi);
@@ -167,7 +167,7 @@ impl ViewerApp {
 
     /// Replaces the model by `setup` (the open-file control).
     fn reopen(&mut self, setup: Setup) -> Result<(), String> {
-        let (visual, session, material) = open(&setup, self.opts.rate_hz)?;
+        let (visual, session, material) = open(&setup, self.opts.rate_hz, self.opts.loops)?;
         let (lo, hi) = visual.bounds_m;
         self.camera = OrbitCamera::framing(lo, hi);
         self.workspace = workspace(lo, hi, &setup);
@@ -360,7 +360,11 @@ fn workspace(lo: [f32; 3], hi: [f32; 3], setup: &Setup) -> (Vec3, Vec3) {
 }
 
 /// Builds the graphical model and starts the haptic loop for `setup`.
-fn open(setup: &Setup, rate_hz: f64) -> Result<(VisualModel, HapticSession, Material), String> {
+fn open(
+    setup: &Setup,
+    rate_hz: f64,
+    loops: Loops,
+) -> Result<(VisualModel, HapticSession, Material), String> {
     let visual = setup.visual().map_err(|e| e.to_string())?;
     let material = setup
         .cnn
@@ -369,11 +373,7 @@ fn open(setup: &Setup, rate_hz: f64) -> Result<(VisualModel, HapticSession, Mate
         .first()
         .copied()
         .unwrap_or_else(Material::liver);
-    let scene = setup
-        .haptic_scene()
-        .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
-    let session = HapticSession::start(scene, rate_hz, setup.tool_start_m, setup.probe)
-        .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
+    let session = HapticSession::start(setup, loops, rate_hz)?;
     Ok((visual, session, material))
 }
 
@@ -808,10 +808,15 @@ impl ViewerApp {
     }
 }
 
-/// One JSON line about a finished run of the haptic loop.
-pub fn run_report_line(r: &hapticell_rt::RunReport) -> String {
+/// One JSON line about a finished run of the haptic loop (and of the
+/// physics thread of the two loops: its rate and steps).
+pub fn run_report_line(
+    r: &hapticell_rt::RunReport,
+    physics: Option<&hapticell_rt::two_loop::PhysicsReport>,
+) -> String {
+    let (physics_hz, physics_steps) = physics.map_or((0.0, 0), |p| (p.rate_hz, p.steps));
     format!(
-        "{{\"haptic_run\":{{\"rate_hz\":{},\"ticks\":{},\"elapsed_s\":{:.3},\"achieved_hz\":{:.3},\"period_us_p99\":{:.1},\"period_us_max\":{:.1},\"compute_us_p99\":{:.1},\"compute_us_max\":{:.1},\"overruns\":{},\"late_starts\":{}}}}}",
+        "{{\"haptic_run\":{{\"rate_hz\":{},\"ticks\":{},\"elapsed_s\":{:.3},\"achieved_hz\":{:.3},\"period_us_p99\":{:.1},\"period_us_max\":{:.1},\"compute_us_p99\":{:.1},\"compute_us_max\":{:.1},\"overruns\":{},\"late_starts\":{},\"physics_hz\":{:.1},\"physics_steps\":{}}}}}",
         r.rate_hz,
         r.ticks,
         r.elapsed_s,
@@ -821,7 +826,9 @@ pub fn run_report_line(r: &hapticell_rt::RunReport) -> String {
         r.compute_us.p99,
         r.compute_us.max,
         r.overruns,
-        r.late_starts
+        r.late_starts,
+        physics_hz,
+        physics_steps
     )
 }
 
@@ -831,10 +838,10 @@ impl eframe::App for ViewerApp {
     }
 
     fn on_exit(&mut self) {
-        if let Some(r) = self.session.stop()
+        if let Some((r, physics)) = self.session.stop()
             && self.opts.screenshot.is_some()
         {
-            println!("{}", run_report_line(&r));
+            println!("{}", run_report_line(&r, physics.as_ref()));
         }
     }
 

@@ -61,6 +61,9 @@ pub struct ViewerOptions {
     pub show_nodes: bool,
     /// Haptic loop rate (Hz).
     pub rate_hz: f64,
+    /// How the haptic scene is stepped: the two loops (default) or
+    /// single-rate.
+    pub loops: session::Loops,
     /// Window size (points).
     pub window_size: [f32; 2],
     /// Multisampling of the whole window (1 = off, the default: on a
@@ -86,6 +89,7 @@ impl Default for ViewerOptions {
             colormap: false,
             show_nodes: false,
             rate_hz: 1000.0,
+            loops: session::Loops::Two,
             window_size: [1280.0, 800.0],
             msaa_samples: 1,
             vsync: true,

@@ -1,19 +1,39 @@
 //! The viewer's side of the haptic loop, on `hapticell_rt`: the runtime's
-//! haptic thread steps a [`ViewerSim`] (the [`HapticScene`] plus a mailbox
-//! for live material changes) with the `virtual` device that the mouse
-//! moves. The viewer only reads the runtime's lock-free snapshots (tool,
-//! displacement field) and the sim's own triple buffer (probe, contacts,
-//! session metrics, tick times); it never blocks the haptic thread.
+//! haptic thread steps a [`ViewerSim`] (the haptic scene on the two loops
+//! of `hapticell run`, or single-rate, behind the tool's motion limiter
+//! and a mailbox for live material changes) with the `virtual` device that
+//! the mouse moves. The viewer only reads the runtime's lock-free
+//! snapshots (tool, displacement field) and the sim's own triple buffer
+//! (contacts, session metrics, tick times); it never blocks the haptic
+//! thread.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::Instant;
 
-use hapticell_core::haptics::{Fault, HapticScene, SessionMetrics};
+use hapticell_core::haptics::timing::StageTimes;
+use hapticell_core::haptics::{Fault, SessionMetrics};
 use hapticell_core::{Material, NodeId};
 use hapticell_rt::device::{DeviceInput, DeviceSpec, VirtualDevice, VirtualHandle};
 use hapticell_rt::runtime::{FieldSnapshot, RunConfig, Running};
+use hapticell_rt::scene::SceneSim;
+use hapticell_rt::stats::Percentiles;
 use hapticell_rt::triple::{Reader, Writer, triple_buffer};
-use hapticell_rt::{SimOutput, Simulation};
+use hapticell_rt::two_loop::{PhysicsReport, TwoLoopConfig, TwoLoopSim};
+use hapticell_rt::{SimOutput, Simulation, TissueState};
+
+use crate::Setup;
+
+/// How the viewer's haptic scene is stepped against the haptic tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Loops {
+    /// A physics thread steps the network (f32, multigrid-preconditioned
+    /// CG) and the tick renders its contact model (`hapticell_rt::two_loop`).
+    #[default]
+    Two,
+    /// Every tick steps the whole network (f64, [`crate::SOLVE_ITERATIONS`]
+    /// CG iterations): only coarse models keep 1 kHz.
+    SingleRate,
+}
 
 /// Tick times kept for the rolling compute percentile (about 1 s at 1 kHz).
 pub const TICK_RING: usize = 1024;
@@ -76,16 +96,9 @@ pub enum Command {
 /// What the sim publishes after each tick besides the runtime's snapshots.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Extras {
-    /// Displacement of the probe node (m).
-    pub probe_u_m: [f64; 3],
-    /// Held cells.
-    pub contacts: usize,
-    /// Indentation depth (m).
-    pub indentation_m: f64,
-    /// Session metrics.
-    pub metrics: SessionMetrics,
-    /// Latched fault.
-    pub fault: Option<Fault>,
+    /// The tissue after the tick (contacts, indentation, session metrics,
+    /// a latched fault).
+    pub tissue: Option<TissueState>,
     /// Ticks done.
     pub ticks: u64,
     /// Compute time of the last [`TICK_RING`] ticks (us), ring indexed by
@@ -208,10 +221,12 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// The simulation the runtime steps for the viewer.
+/// The simulation the runtime steps for the viewer: a haptic scene's
+/// simulation (the two loops or single-rate) with the device position
+/// passed through the tool's [`ToolLimiter`], commands from the viewer
+/// applied at the start of a tick, and [`Extras`] published after it.
 pub struct ViewerSim {
-    scene: HapticScene<f64>,
-    probe: NodeId,
+    inner: Box<dyn Simulation>,
     commands: Receiver<Command>,
     extras: Writer<Extras>,
     limiter: ToolLimiter,
@@ -220,29 +235,23 @@ pub struct ViewerSim {
 }
 
 impl ViewerSim {
-    /// The sim for `scene` with the tool starting at `tool_start_m`
-    /// (following the device through `limiter`), recording `probe`; with
-    /// the sender of its commands and the reader of its extras.
+    /// The viewer's sim over `inner`, the tool following the device
+    /// through `limiter`; with the sender of its commands and the reader
+    /// of its extras.
     pub fn new(
-        scene: HapticScene<f64>,
-        probe: NodeId,
+        inner: Box<dyn Simulation>,
         limiter: ToolLimiter,
     ) -> (Self, Sender<Command>, Reader<Extras>) {
         let (tx, rx) = channel();
         let init = Extras {
-            probe_u_m: [0.0; 3],
-            contacts: 0,
-            indentation_m: 0.0,
-            metrics: *scene.metrics(),
-            fault: None,
+            tissue: inner.tissue(),
             ticks: 0,
             tick_us: [0.0; TICK_RING],
         };
         let (extras_w, extras_r) = triple_buffer(init);
         (
             Self {
-                scene,
-                probe,
+                inner,
                 commands: rx,
                 extras: extras_w,
                 limiter,
@@ -252,11 +261,6 @@ impl ViewerSim {
             tx,
             extras_r,
         )
-    }
-
-    /// The haptic scene.
-    pub fn scene(&self) -> &HapticScene<f64> {
-        &self.scene
     }
 
     /// The tool's motion limiter.
@@ -271,61 +275,89 @@ impl Simulation for ViewerSim {
         while let Ok(c) = self.commands.try_recv() {
             match c {
                 Command::SetMaterial(id, m) => {
-                    let _ = self.scene.cnn_mut().set_material(id, m);
+                    self.inner.set_material(id, m);
                 }
                 Command::Reset => {
-                    self.scene.reset();
-                    self.scene.reset_metrics();
+                    self.inner.reset();
+                    self.inner.reset_metrics();
                 }
             }
         }
-        let tool_m = self.limiter.step(input.position_m, dt_s);
-        let out = self.scene.tick(tool_m, dt_s);
+        let tool = DeviceInput {
+            position_m: self.limiter.step(input.position_m, dt_s),
+            velocity_m_s: self.limiter.velocity_m_s(),
+            ..*input
+        };
+        let out = self.inner.tick(&tool, dt_s);
         self.ring[(self.ticks % TICK_RING as u64) as usize] = t0.elapsed().as_secs_f32() * 1e6;
         self.ticks += 1;
         let e = self.extras.write();
-        e.probe_u_m = self.scene.cnn().displacement(self.probe);
-        e.contacts = out.contacts;
-        e.indentation_m = out.indentation_m;
-        e.metrics = *self.scene.metrics();
-        e.fault = self.scene.fault();
+        e.tissue = self.inner.tissue();
         e.ticks = self.ticks;
         e.tick_us = self.ring;
         self.extras.publish();
-        SimOutput {
-            force_n: out.force_n,
-            contact: out.contact,
-            tool_m: out.tool_center_m,
-            fault: out.fault.is_some(),
-            stalled: false,
-        }
+        out
     }
 
     fn reset(&mut self) {
-        self.scene.reset();
+        self.inner.reset();
     }
 
     fn nodes(&self) -> usize {
-        self.scene.cnn().cell_count()
+        self.inner.nodes()
     }
 
     fn name(&self) -> String {
-        "viewer haptic scene".into()
+        format!("viewer: {}", self.inner.name())
     }
 
     fn field_len(&self) -> usize {
-        3 * self.scene.cnn().lattice().len()
+        self.inner.field_len()
     }
 
     fn write_field(&self, out: &mut [f32]) {
-        let u = self.scene.cnn().displacements();
-        for (p, o) in out.chunks_exact_mut(3).enumerate() {
-            let v = u.get(p);
-            o[0] = v[0] as f32;
-            o[1] = v[1] as f32;
-            o[2] = v[2] as f32;
-        }
+        self.inner.write_field(out);
     }
+
+    fn stage_times(&self) -> Option<StageTimes> {
+        self.inner.stage_times()
+    }
+
+    fn physics_report(&mut self) -> Option<PhysicsReport> {
+        self.inner.physics_report()
+    }
+
+    fn model_age_ticks(&self) -> Option<Percentiles> {
+        self.inner.model_age_ticks()
+    }
+
+    fn tissue(&self) -> Option<TissueState> {
+        self.inner.tissue()
+    }
+}
+
+/// The simulation of `setup`'s haptic scene on `loops`, for a haptic tick
+/// of `tick_s` (s): the adapters of `hapticell run`
+/// ([`TwoLoopSim`] on an f32 copy of the network, or [`SceneSim`]).
+pub fn scene_sim(setup: &Setup, loops: Loops, tick_s: f64) -> Result<Box<dyn Simulation>, String> {
+    let label = setup.label.clone();
+    Ok(match loops {
+        Loops::Two => {
+            let scene = setup
+                .haptic_scene_in::<f32>(loops)
+                .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
+            Box::new(
+                TwoLoopSim::start(scene, label, TwoLoopConfig::default(), tick_s)
+                    .map_err(|e| e.to_string())?,
+            )
+        }
+        Loops::SingleRate => {
+            let scene = setup
+                .haptic_scene_in::<f64>(loops)
+                .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
+            Box::new(SceneSim::new(scene, label))
+        }
+    })
 }
 
 /// The running haptic loop, as the viewer sees it.
@@ -340,19 +372,19 @@ pub struct HapticSession {
     window: (Instant, u64),
     achieved_hz: f64,
     scratch: Vec<f32>,
+    /// The padded index of each cell, in the order of the field snapshot.
+    cells: Vec<u32>,
+    probe: NodeId,
 }
 
 impl HapticSession {
-    /// Starts the runtime's haptic thread at `rate_hz` on `scene` with a
-    /// virtual device at `tool_start_m`, recording `probe`'s displacement.
-    pub fn start(
-        scene: HapticScene<f64>,
-        rate_hz: f64,
-        tool_start_m: [f64; 3],
-        probe: NodeId,
-    ) -> Result<Self, hapticell_rt::RtError> {
-        let lattice_len = scene.cnn().lattice().len();
-        let (sim, tx, extras_r) = ViewerSim::new(scene, probe, ToolLimiter::new(tool_start_m));
+    /// Starts the runtime's haptic thread at `rate_hz` on `setup`'s haptic
+    /// scene stepped as `loops` says, with a virtual device at the setup's
+    /// tool start, recording its probe's displacement.
+    pub fn start(setup: &Setup, loops: Loops, rate_hz: f64) -> Result<Self, String> {
+        let inner = scene_sim(setup, loops, 1.0 / rate_hz)?;
+        let tool_start_m = setup.tool_start_m;
+        let (sim, tx, extras_r) = ViewerSim::new(inner, ToolLimiter::new(tool_start_m));
         let (device, handle) = VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
         let cfg = RunConfig {
             rate_hz,
@@ -360,8 +392,10 @@ impl HapticSession {
             field_every: ((rate_hz / 200.0).round() as u32).max(1),
             ..RunConfig::default()
         };
-        let mut running = hapticell_rt::start(Box::new(sim), Box::new(device), cfg)?;
+        let mut running = hapticell_rt::start(Box::new(sim), Box::new(device), cfg)
+            .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
         let field = running.take_field_reader();
+        let cnn = &setup.cnn;
         Ok(Self {
             running: Some(running),
             field,
@@ -369,7 +403,7 @@ impl HapticSession {
             device: handle,
             commands: tx,
             latest: Frame {
-                u_m: vec![[0.0; 3]; lattice_len],
+                u_m: vec![[0.0; 3]; cnn.lattice().len()],
                 tool_m: tool_start_m,
                 ..Frame::default()
             },
@@ -377,6 +411,8 @@ impl HapticSession {
             window: (Instant::now(), 0),
             achieved_hz: 0.0,
             scratch: Vec::with_capacity(TICK_RING),
+            cells: cnn.cells().map(|n| n.0).collect(),
+            probe: setup.probe,
         })
     }
 
@@ -393,17 +429,23 @@ impl HapticSession {
             f.stats.ticks = t.ticks;
         }
         if let Some(field) = self.field.as_mut() {
+            // Cells in order, onto the padded lattice the drawing indexes.
             let s = field.read();
-            for (dst, src) in f.u_m.iter_mut().zip(s.displacement_m.chunks_exact(3)) {
-                *dst = [src[0], src[1], src[2]];
+            for (&p, src) in self.cells.iter().zip(s.displacement_m.chunks_exact(3)) {
+                if let Some(dst) = f.u_m.get_mut(p as usize) {
+                    *dst = [src[0], src[1], src[2]];
+                }
             }
         }
+        let u = f.u_m.get(self.probe.index()).copied().unwrap_or([0.0; 3]);
+        f.probe_u_m = u.map(f64::from);
         let e = self.extras.read();
-        f.probe_u_m = e.probe_u_m;
-        f.contacts = e.contacts;
-        f.indentation_m = e.indentation_m;
-        f.metrics = Some(e.metrics);
-        f.fault = e.fault;
+        if let Some(t) = e.tissue {
+            f.contacts = t.contacts;
+            f.indentation_m = t.indentation_m;
+            f.metrics = Some(t.metrics);
+            f.fault = t.fault;
+        }
         // The compute percentile over the ring's valid part.
         let n = (e.ticks as usize).min(TICK_RING);
         self.scratch.clear();
@@ -436,12 +478,14 @@ impl HapticSession {
         let _ = self.commands.send(c);
     }
 
-    /// Stops the haptic thread and returns the runtime's report (`None`
-    /// if it was stopped before or its thread failed).
-    pub fn stop(&mut self) -> Option<hapticell_rt::RunReport> {
+    /// Stops the haptic thread (and the physics thread of the two loops)
+    /// and returns the runtime's report and the physics' (`None` if it was
+    /// stopped before or its thread failed).
+    pub fn stop(&mut self) -> Option<(hapticell_rt::RunReport, Option<PhysicsReport>)> {
         let r = self.running.take()?;
         r.control().stop();
-        r.join().ok().map(|(report, _)| report)
+        let (report, mut sim) = r.join().ok()?;
+        Some((report, sim.physics_report()))
     }
 }
 
@@ -457,7 +501,7 @@ impl Drop for HapticSession {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hapticell_core::haptics::{DeviceSpec as CoreDevice, SceneConfig};
+    use hapticell_core::haptics::{DeviceSpec as CoreDevice, HapticScene, SceneConfig};
     use hapticell_core::{Cnn, CnnParams, Components, Grid};
 
     #[test]
@@ -499,7 +543,7 @@ mod tests {
 
     /// The example scenario's cube (1 x 1 x 0.5 m at h = 10 cm, Table 1
     /// Lame constants, bottom fixed) with a 3 cm Touch tool.
-    fn coarse_cube_sim(limiter: ToolLimiter) -> ViewerSim {
+    fn coarse_cube_sim(limiter: ToolLimiter) -> (ViewerSim, Reader<Extras>) {
         let m = Material::from_lame(5586.0, 620.0, 1000.0, 100.0).unwrap();
         let grid = Grid::new_box([0.0; 3], 0.1, [10, 10, 5], m).unwrap();
         let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
@@ -513,8 +557,9 @@ mod tests {
         cfg.device = CoreDevice::touch();
         cfg.solve.max_iterations = crate::SOLVE_ITERATIONS;
         let scene = HapticScene::new(cnn, cfg).unwrap();
-        let probe = scene.cnn().nearest_cell([0.5, 0.5, 0.5]).unwrap();
-        ViewerSim::new(scene, probe, limiter).0
+        let (sim, _commands, extras) =
+            ViewerSim::new(Box::new(SceneSim::new(scene, "cube")), limiter);
+        (sim, extras)
     }
 
     /// A deep press driven as the viewer drives it at 2 fps: the device
@@ -527,7 +572,7 @@ mod tests {
     #[test]
     fn a_deep_press_at_two_frames_per_second_keeps_contact() {
         let start = [0.5, 0.5, 0.6];
-        let mut sim = coarse_cube_sim(ToolLimiter::new(start));
+        let (mut sim, mut extras) = coarse_cube_sim(ToolLimiter::new(start));
         let (frames, press_frames, ticks_per_frame) = (16, 10, 500);
         let mut last = None;
         for frame in 0..frames {
@@ -545,19 +590,75 @@ mod tests {
         assert!(!out.fault);
         let f = norm(out.force_n);
         assert!(f > 1.0, "force {f} N");
-        assert!(sim.scene().held().len() >= 1);
+        let tissue = extras.read().tissue.expect("a tissue");
+        assert!(tissue.contacts >= 1, "{tissue:?}");
         // The tool is where the device is once it has caught up.
         assert!((sim.limiter().position_m()[2] - (start[2] - 0.15)).abs() < 1e-9);
     }
 
-    /// The viewer's haptic thread on the demo with the tool at its start:
-    /// the published displacement field, the probe and the force stay
-    /// exactly zero.
+    /// The viewer's haptic thread on the demo with the tool at its start,
+    /// on either loops: the published displacement field, the probe and
+    /// the force stay exactly zero.
     #[test]
     fn the_demo_stays_at_rest_on_the_haptic_thread() {
-        let setup = crate::Setup::demo().unwrap();
-        let scene = setup.haptic_scene().unwrap();
-        let mut s = HapticSession::start(scene, 1000.0, setup.tool_start_m, setup.probe).unwrap();
+        for (loops, h) in [
+            (Loops::Two, crate::setup::DEMO_SPACING_M),
+            (Loops::SingleRate, 0.015),
+        ] {
+            demo_at_rest(loops, h);
+        }
+    }
+
+    /// A press of the demo through the viewer's session on the two loops:
+    /// the tool touches, the force rises, the probe under it moves down,
+    /// and a material ten times stiffer sent while it holds raises the
+    /// force.
+    #[test]
+    fn the_demo_pressed_on_two_loops_pushes_back_and_takes_a_new_material() {
+        let setup = crate::Setup::demo_with(0.01).unwrap();
+        let mut s = HapticSession::start(&setup, Loops::Two, 1000.0).unwrap();
+        let [x, y, z0] = setup.tool_start_m;
+        let z1 = setup.press_to_m[2];
+        let t0 = Instant::now();
+        let mut force_at = |s: &mut HapticSession, until_s: f64| {
+            while t0.elapsed().as_secs_f64() < until_s {
+                let t = t0.elapsed().as_secs_f64();
+                let k = (t / 1.0).min(1.0);
+                s.set_tool([x, y, z0 + (z1 - z0) * k]);
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            s.latest().clone()
+        };
+        let pressed = force_at(&mut s, 1.6);
+        assert!(pressed.contact, "{pressed:?}");
+        let f1 = norm(pressed.force_n);
+        assert!(f1 > 0.05, "force {f1} N");
+        assert!(
+            pressed.probe_u_m[2] < -1e-4,
+            "probe {:?}",
+            pressed.probe_u_m
+        );
+        assert!(pressed.contacts >= 1);
+        let m = setup.cnn.grid().materials()[0];
+        let stiff = Material::from_lame(
+            10.0 * m.lambda_pa,
+            10.0 * m.mu_pa,
+            m.density_kg_m3,
+            m.viscosity_pa_s,
+        )
+        .unwrap();
+        s.send(Command::SetMaterial(0, stiff));
+        let stiffer = force_at(&mut s, 3.0);
+        let f2 = norm(stiffer.force_n);
+        assert!(f2 > 1.5 * f1, "{f1} N then {f2} N");
+        let (_, physics) = s.stop().expect("report");
+        let physics = physics.expect("the two loops' physics report");
+        assert!(physics.steps > 20, "{physics:?}");
+    }
+
+    fn demo_at_rest(loops: Loops, h: f64) {
+        let setup = crate::Setup::demo_with(h).unwrap();
+        let mut s = HapticSession::start(&setup, loops, 1000.0).unwrap();
         let t0 = Instant::now();
         let mut frames = 0;
         while t0.elapsed().as_secs_f64() < 0.4 {
@@ -570,8 +671,11 @@ mod tests {
             frames += 1;
         }
         let ticks = s.latest().stats.ticks;
-        let report = s.stop().expect("report");
-        assert!(frames > 5 && ticks > 100, "{frames} frames, {ticks} ticks");
+        let (report, _) = s.stop().expect("report");
+        assert!(
+            frames > 5 && ticks > 100,
+            "{loops:?}: {frames} frames, {ticks} ticks"
+        );
         assert!(report.ticks >= ticks);
     }
 }

@@ -3,14 +3,18 @@
 //! is the built-in liver-like default.
 
 use glam::Vec3;
-use hapticell_core::{Cnn, NodeId};
+use hapticell_core::haptics::{HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, SceneError};
+use hapticell_core::{Cnn, NodeId, Real};
+
+use crate::session::Loops;
 
 use crate::model::VisualModel;
 
-/// Cube edge of the viewer's built-in liver (m): fine enough for the press to
-/// show as a dent in the surface, coarse enough for the viewer's
-/// single-rate haptics at 1 kHz.
-pub const DEMO_SPACING_M: f64 = 0.015;
+/// Cube edge of the viewer's built-in liver (m), as `hapticell demo`'s: a
+/// smooth surface and dent, about 24,000 nodes for the two loops' physics
+/// thread (with `--single-rate` a coarse liver, `--spacing 0.015`, keeps
+/// 1 kHz).
+pub const DEMO_SPACING_M: f64 = 0.004;
 
 /// A model ready to be opened by the viewer.
 #[derive(Debug, Clone)]
@@ -108,18 +112,35 @@ impl Setup {
             .contact_radius_m(self.cnn.grid().spacing_m())
     }
 
-    /// The haptic scene the viewer's haptic thread runs for this setup: the
-    /// network as it is (its forces and constraints; a scenario's loads are
-    /// cleared by its loader), the tool radius and device, and the tick's
-    /// relaxation budget [`crate::SOLVE_ITERATIONS`].
-    pub fn haptic_scene(
-        &self,
-    ) -> Result<hapticell_core::haptics::HapticScene<f64>, hapticell_core::haptics::SceneError>
-    {
-        let mut config = hapticell_core::haptics::SceneConfig::new(self.tool_radius_m);
+    /// The haptic scene the viewer's haptic thread runs for this setup,
+    /// single-rate (f64): the network as it is (its forces and
+    /// constraints; a scenario's loads are cleared by its loader), the tool
+    /// radius and device, and the tick's relaxation budget
+    /// [`crate::SOLVE_ITERATIONS`].
+    pub fn haptic_scene(&self) -> Result<HapticScene<f64>, SceneError> {
+        HapticScene::new(self.cnn.clone(), self.scene_config(Loops::SingleRate))
+    }
+
+    /// The haptic scene in precision `T` for `loops`: as
+    /// [`Setup::haptic_scene`], with the physics step's relaxation of the
+    /// two loops ([`REALTIME_PHYSICS_SOLVE`]) for [`Loops::Two`].
+    pub fn haptic_scene_in<T: Real>(&self, loops: Loops) -> Result<HapticScene<T>, SetupError> {
+        let cnn = self
+            .cnn
+            .converted::<T>()
+            .map_err(|e| SetupError::Build(e.to_string()))?;
+        HapticScene::new(cnn, self.scene_config(loops))
+            .map_err(|e| SetupError::Build(e.to_string()))
+    }
+
+    fn scene_config(&self, loops: Loops) -> SceneConfig {
+        let mut config = SceneConfig::new(self.tool_radius_m);
         config.device = self.device;
-        config.solve.max_iterations = crate::SOLVE_ITERATIONS;
-        hapticell_core::haptics::HapticScene::new(self.cnn.clone(), config)
+        match loops {
+            Loops::Two => config.solve = REALTIME_PHYSICS_SOLVE,
+            Loops::SingleRate => config.solve.max_iterations = crate::SOLVE_ITERATIONS,
+        }
+        config
     }
 
     /// The graphical model: the surface embedded in the cubes, or the

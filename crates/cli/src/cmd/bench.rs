@@ -956,7 +956,7 @@ fn liver_setup<T: Real>(o: &LiverOptions) -> Result<LiverSetup<T>> {
         };
         let path =
             Trajectory::from_keyframes(&tool.item.path).context("the scenario's tool path")?;
-        let cnn = super::run::to_precision::<T>(&model.cnn)?;
+        let cnn = model.cnn.converted::<T>().context("network")?;
         return Ok(LiverSetup {
             cnn,
             source: p.display().to_string(),

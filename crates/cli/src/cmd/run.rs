@@ -197,31 +197,6 @@ impl Loops {
     }
 }
 
-/// The network of a scenario (built in f64) in precision `T`: rebuilt from
-/// its grid with the same templates, displacement scale, constraints,
-/// prescribed values and forces.
-pub fn to_precision<T: Real>(src: &Cnn<f64>) -> Result<Cnn<T>> {
-    let mut cnn = Cnn::<T>::new(
-        src.grid().clone(),
-        hapticell_core::CnnParams {
-            templates: src.templates().kind,
-            displacement_scale_m: Some(src.displacement_scale_m()),
-        },
-    )
-    .context("network")?;
-    for n in src.cells() {
-        let c = src.fixed(n);
-        if c != hapticell_core::Components::NONE {
-            cnn.fix(n, c, src.displacement(n));
-        }
-        let f = src.force(n);
-        if f != [0.0; 3] {
-            cnn.set_force(n, f);
-        }
-    }
-    Ok(cnn)
-}
-
 /// A scene from a network: tool of `radius_m`, device preset `device`,
 /// at most `iterations` relaxation iterations per step, stepped as
 /// `loops` says.
@@ -311,7 +286,7 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
     let offset = if udp { offset_m } else { [0.0; 3] };
     let (sim, spec) = match args.precision.as_str() {
         "f32" => make_scene_on(
-            to_precision::<f32>(&cnn)?,
+            cnn.converted::<f32>().context("network")?,
             radius,
             &device,
             iterations,

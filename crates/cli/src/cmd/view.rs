@@ -30,6 +30,11 @@ pub struct ViewArgs {
     /// Haptic loop rate (Hz).
     #[arg(long, default_value_t = 1000.0, value_name = "HZ")]
     pub rate: f64,
+    /// Step the whole network inside every haptic tick (only a coarse
+    /// model keeps the rate). Default: the two loops of `hapticell run`, a
+    /// physics thread and the tick rendering its contact model.
+    #[arg(long)]
+    pub single_rate: bool,
     /// Window size in points, WIDTHxHEIGHT.
     #[arg(long, default_value = "1280x800", value_name = "WxH")]
     pub size: String,
@@ -91,6 +96,11 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         colormap: args.colormap,
         show_nodes: args.nodes,
         rate_hz: args.rate,
+        loops: if args.single_rate {
+            hapticell_viewer::session::Loops::SingleRate
+        } else {
+            hapticell_viewer::session::Loops::Two
+        },
         window_size: [w, h],
         msaa_samples: args.msaa,
         vsync: !args.no_vsync,
@@ -222,6 +232,7 @@ mod tests {
     use super::scenario_setup;
     use hapticell_rt::Simulation;
     use hapticell_rt::device::DeviceInput;
+    use hapticell_rt::scene::SceneSim;
     use hapticell_viewer::session::{ToolLimiter, ViewerSim};
     use std::path::PathBuf;
 
@@ -255,8 +266,10 @@ mod tests {
                 assert_eq!(setup.cnn.force(n), [0.0; 3], "{rel}: a load is left");
             }
             let scene = setup.haptic_scene().unwrap();
-            let (mut sim, _tx, _extras) =
-                ViewerSim::new(scene, setup.probe, ToolLimiter::new(setup.tool_start_m));
+            let (mut sim, _tx, _extras) = ViewerSim::new(
+                Box::new(SceneSim::new(scene, rel)),
+                ToolLimiter::new(setup.tool_start_m),
+            );
             let input = DeviceInput {
                 position_m: setup.tool_start_m,
                 ..DeviceInput::default()
@@ -269,9 +282,9 @@ mod tests {
                 );
                 assert_eq!(out.force_n, [0.0; 3], "{rel}");
             }
-            let cnn = sim.scene().cnn();
-            assert_eq!(cnn.max_displacement_m(), 0.0, "{rel}: moved at rest");
-            assert_eq!(cnn.displacement(setup.probe), [0.0; 3], "{rel}");
+            let mut field = vec![1.0f32; sim.field_len()];
+            sim.write_field(&mut field);
+            assert!(field.iter().all(|&u| u == 0.0), "{rel}: moved at rest");
             checked += 1;
         }
         assert!(checked >= 3, "only {checked} scenarios checked");

@@ -473,6 +473,11 @@ impl ForceRenderer {
         &self.metrics
     }
 
+    /// Starts the session metrics afresh.
+    pub fn reset_metrics(&mut self) {
+        self.metrics = SessionMetrics::new(self.metrics.safe_force_n);
+    }
+
     /// The model in use.
     pub fn model(&self) -> &ContactModel {
         &self.current
