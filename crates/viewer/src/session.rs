@@ -620,7 +620,7 @@ mod tests {
         let [x, y, z0] = setup.tool_start_m;
         let z1 = setup.press_to_m[2];
         let t0 = Instant::now();
-        let mut force_at = |s: &mut HapticSession, until_s: f64| {
+        let force_at = |s: &mut HapticSession, until_s: f64| {
             while t0.elapsed().as_secs_f64() < until_s {
                 let t = t0.elapsed().as_secs_f64();
                 let k = (t / 1.0).min(1.0);
