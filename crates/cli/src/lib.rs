@@ -1,10 +1,11 @@
 //! The library behind the `hapticell` command line: each subcommand in its
-//! own module under [`cmd`], the scenario format ([`scenario`]) and what
-//! `simulate` writes ([`output`]). The binary (`main.rs`) only parses the
+//! own module under [`cmd`], the real-time run they share ([`live`]), the
+//! scenario format ([`scenario`]) and what `simulate` writes ([`output`]). The binary (`main.rs`) only parses the
 //! arguments and dispatches; the Python package (`crates/python`) calls
 //! the same functions, so a scenario run from Python writes the same files.
 
 pub mod cmd;
+pub mod live;
 pub mod output;
 pub mod scenario;
 

@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use hapticell::cmd::run::{RunArgs, Stop, run_with};
+use hapticell::cmd::run::{RunArgs, run_with};
+use hapticell::live::Stop;
 use pyo3::prelude::*;
 
 use crate::{interruptible, json_to_py, py_err};

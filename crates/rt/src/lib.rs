@@ -30,6 +30,7 @@ pub mod ring;
 pub mod runtime;
 pub mod safety;
 pub mod scene;
+pub mod session;
 pub mod sim;
 pub mod stats;
 pub mod triple;

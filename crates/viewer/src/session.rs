@@ -15,10 +15,10 @@ use hapticell_core::haptics::{Fault, SessionMetrics};
 use hapticell_core::{Material, NodeId};
 use hapticell_rt::device::{DeviceInput, DeviceSpec, VirtualDevice, VirtualHandle};
 use hapticell_rt::runtime::{FieldSnapshot, RunConfig, Running};
-use hapticell_rt::scene::SceneSim;
+use hapticell_rt::session;
 use hapticell_rt::stats::Percentiles;
 use hapticell_rt::triple::{Reader, Writer, triple_buffer};
-use hapticell_rt::two_loop::{PhysicsReport, TwoLoopConfig, TwoLoopSim};
+use hapticell_rt::two_loop::{PhysicsReport, TwoLoopConfig};
 use hapticell_rt::{SimOutput, Simulation, TissueState};
 
 use crate::Setup;
@@ -337,27 +337,28 @@ impl Simulation for ViewerSim {
 }
 
 /// The simulation of `setup`'s haptic scene on `loops`, for a haptic tick
-/// of `tick_s` (s): the adapters of `hapticell run`
-/// ([`TwoLoopSim`] on an f32 copy of the network, or [`SceneSim`]).
+/// of `tick_s` (s), assembled as `hapticell run` assembles its own
+/// (`hapticell_rt::session`): the two loops on an f32 copy of the network,
+/// single-rate in f64 with [`crate::SOLVE_ITERATIONS`] per tick.
 pub fn scene_sim(setup: &Setup, loops: Loops, tick_s: f64) -> Result<Box<dyn Simulation>, String> {
-    let label = setup.label.clone();
-    Ok(match loops {
+    let err = |e: &dyn std::fmt::Display| e.to_string();
+    let label = setup.label.as_str();
+    match loops {
         Loops::Two => {
-            let scene = setup
-                .haptic_scene_in::<f32>(loops)
-                .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
-            Box::new(
-                TwoLoopSim::start(scene, label, TwoLoopConfig::default(), tick_s)
-                    .map_err(|e| e.to_string())?,
-            )
+            let loops = session::Loops::Two {
+                config: TwoLoopConfig::default(),
+                tick_s,
+            };
+            let spec = setup.scene_spec(loops.iterations(crate::SOLVE_ITERATIONS));
+            let cnn = setup.cnn.converted::<f32>().map_err(|e| err(&e))?;
+            session::simulation(cnn, &spec, label, loops).map_err(|e| err(&e))
         }
         Loops::SingleRate => {
-            let scene = setup
-                .haptic_scene_in::<f64>(loops)
-                .map_err(|e| format!("cannot set up the haptic scene: {e}"))?;
-            Box::new(SceneSim::new(scene, label))
+            let loops = session::Loops::SingleRate { threads: 1 };
+            let spec = setup.scene_spec(loops.iterations(crate::SOLVE_ITERATIONS));
+            session::simulation(setup.cnn.clone(), &spec, label, loops).map_err(|e| err(&e))
         }
-    })
+    }
 }
 
 /// The running haptic loop, as the viewer sees it.
@@ -503,6 +504,7 @@ mod tests {
     use super::*;
     use hapticell_core::haptics::{DeviceSpec as CoreDevice, HapticScene, SceneConfig};
     use hapticell_core::{Cnn, CnnParams, Components, Grid};
+    use hapticell_rt::scene::SceneSim;
 
     #[test]
     fn limiter_reaches_the_target_within_its_limits_without_overshoot() {

@@ -3,10 +3,9 @@
 //! is the built-in liver-like default.
 
 use glam::Vec3;
-use hapticell_core::haptics::{HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, SceneError};
-use hapticell_core::{Cnn, NodeId, Real};
-
-use crate::session::Loops;
+use hapticell_core::haptics::{HapticScene, SceneError};
+use hapticell_core::{Cnn, NodeId};
+use hapticell_rt::session::{Loops, SceneSpec};
 
 use crate::model::VisualModel;
 
@@ -112,35 +111,20 @@ impl Setup {
             .contact_radius_m(self.cnn.grid().spacing_m())
     }
 
-    /// The haptic scene the viewer's haptic thread runs for this setup,
-    /// single-rate (f64): the network as it is (its forces and
-    /// constraints; a scenario's loads are cleared by its loader), the tool
-    /// radius and device, and the tick's relaxation budget
-    /// [`crate::SOLVE_ITERATIONS`].
+    /// The haptic scene the viewer's single-rate haptic thread runs for
+    /// this setup (f64): the network as it is (its forces and constraints;
+    /// a scenario's loads are cleared by its loader), the tool radius and
+    /// device, and the tick's relaxation budget [`crate::SOLVE_ITERATIONS`].
     pub fn haptic_scene(&self) -> Result<HapticScene<f64>, SceneError> {
-        HapticScene::new(self.cnn.clone(), self.scene_config(Loops::SingleRate))
+        let loops = Loops::SingleRate { threads: 1 };
+        let spec = self.scene_spec(loops.iterations(crate::SOLVE_ITERATIONS));
+        HapticScene::new(self.cnn.clone(), spec.scene_config(&loops))
     }
 
-    /// The haptic scene in precision `T` for `loops`: as
-    /// [`Setup::haptic_scene`], with the physics step's relaxation of the
-    /// two loops ([`REALTIME_PHYSICS_SOLVE`]) for [`Loops::Two`].
-    pub fn haptic_scene_in<T: Real>(&self, loops: Loops) -> Result<HapticScene<T>, SetupError> {
-        let cnn = self
-            .cnn
-            .converted::<T>()
-            .map_err(|e| SetupError::Build(e.to_string()))?;
-        HapticScene::new(cnn, self.scene_config(loops))
-            .map_err(|e| SetupError::Build(e.to_string()))
-    }
-
-    fn scene_config(&self, loops: Loops) -> SceneConfig {
-        let mut config = SceneConfig::new(self.tool_radius_m);
-        config.device = self.device;
-        match loops {
-            Loops::Two => config.solve = REALTIME_PHYSICS_SOLVE,
-            Loops::SingleRate => config.solve.max_iterations = crate::SOLVE_ITERATIONS,
-        }
-        config
+    /// The session's scene besides the network: the tool, the device and
+    /// `iterations` per step.
+    pub fn scene_spec(&self, iterations: usize) -> SceneSpec {
+        SceneSpec::new(self.tool_radius_m, self.device, iterations)
     }
 
     /// The graphical model: the surface embedded in the cubes, or the

@@ -14,7 +14,8 @@ use hapticell_rt::device::{ScriptedDevice, Trajectory};
 use hapticell_rt::two_loop::TwoLoopConfig;
 use serde_json::json;
 
-use super::run::{LiveRun, Loops, Stop, live, make_scene_on, prepare_out_dir};
+use crate::live::{LiveRun, Stop, live, prepare_out_dir};
+use hapticell_rt::session::{self, Loops, SceneSpec};
 
 /// Options of `hapticell demo`.
 #[derive(Debug, Args)]
@@ -186,15 +187,20 @@ pub fn run(args: DemoArgs) -> Result<()> {
         }
     };
     let iterations = args.iterations.unwrap_or(loops.iterations(25));
-    let (sim, spec) = make_scene_on(
-        cnn,
+    let scene = SceneSpec::new(
         radius,
-        "falcon",
+        hapticell_rt::device::DeviceSpec::falcon(),
         iterations,
-        [0.0; 3],
-        "demo liver",
-        loops,
-    )?;
+    );
+    // The physics thread steps in f32 (the fast kernels); a single-rate
+    // tick in f64, as before.
+    let sim = match loops {
+        Loops::Two { .. } => {
+            session::simulation(cnn.converted::<f32>()?, &scene, "demo liver", loops)?
+        }
+        Loops::SingleRate { .. } => session::simulation(cnn, &scene, "demo liver", loops)?,
+    };
+    let spec = scene.device;
     let device = ScriptedDevice::new(path, spec, "press-hold-release");
     if !args.quiet {
         println!(
