@@ -8,7 +8,9 @@
 //! and a passive cycle (the tool's net work on the tissue is not negative
 //! beyond 1% of peak force times press depth).
 
-use hapticell_core::haptics::{HapticScene, SceneConfig, TickOutput, TwoRateScene};
+use hapticell_core::haptics::{
+    HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, TickOutput, TwoRateScene,
+};
 use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region, SolveOptions};
 
 const H: f64 = 0.005;
@@ -17,6 +19,15 @@ const TOOL_R: f64 = 0.01;
 const DEPTH: f64 = 0.005;
 
 fn scene() -> HapticScene<f64> {
+    scene_with(SolveOptions {
+        tolerance: 1e-9,
+        max_iterations: 400,
+        ..SolveOptions::default()
+    })
+}
+
+/// The scene with its steps relaxed as `solve` says.
+fn scene_with(solve: SolveOptions) -> HapticScene<f64> {
     // 5 x 5 x 2.5 cm of soft Kelvin-Voigt tissue, its bottom fixed.
     let mat = Material::from_young_poisson(3000.0, 0.45, 1000.0, 30.0).unwrap();
     let grid = Grid::new_box([0.0; 3], H, [10, 10, 5], mat).unwrap();
@@ -29,11 +40,7 @@ fn scene() -> HapticScene<f64> {
         cnn.fix(n, Components::ALL, [0.0; 3]);
     }
     let mut cfg = SceneConfig::new(TOOL_R);
-    cfg.solve = SolveOptions {
-        tolerance: 1e-9,
-        max_iterations: 400,
-        ..cfg.solve
-    };
+    cfg.solve = solve;
     HapticScene::new(cnn, cfg).unwrap()
 }
 
@@ -105,8 +112,12 @@ fn two_rate_force_follows_the_single_rate_reference() {
     let reference = run(|c| single.tick(c, DT), top);
     let peak = reference.iter().map(|r| norm(r.1)).fold(0.0, f64::max);
     let mut table = Vec::new();
-    for period in [5u32, 10] {
-        let mut two = TwoRateScene::new(s.clone(), period);
+    // The physics converged, and relaxed as in real time (multigrid CG to
+    // 1e-3, at most 4 iterations).
+    let realtime = scene_with(REALTIME_PHYSICS_SOLVE);
+    for (physics, period) in [(&s, 5u32), (&s, 10), (&realtime, 5), (&realtime, 10)] {
+        let solver = physics.config().solve.method.name();
+        let mut two = TwoRateScene::new(physics.clone(), period);
         let got = run(|c| two.tick(c, DT), top);
         let (mut sq, mut max_err, mut max_step) = (0.0, 0.0f64, 0.0f64);
         let mut work = 0.0;
@@ -126,7 +137,7 @@ fn two_rate_force_follows_the_single_rate_reference() {
         }
         let rms = (sq / got.len() as f64).sqrt();
         table.push(format!(
-            "period {period} ms: rms {:.3}% max {:.3}% of peak {peak:.4} N, largest tick change {:.3}%, net work {:.3e} J ({:.3}% of peak x depth)",
+            "{solver} physics, period {period} ms: rms {:.3}% max {:.3}% of peak {peak:.4} N, largest tick change {:.3}%, net work {:.3e} J ({:.3}% of peak x depth)",
             100.0 * rms / peak,
             100.0 * max_err / peak,
             100.0 * max_step / peak,
