@@ -62,6 +62,12 @@ def test_the_two_rate_scene_follows_the_single_rate_force(model):
     fs, ft = single.tick_path(path), two.tick_path(path)
     # Held at the end: the two-loop force settles on the single-rate one.
     assert ft[-1, 2] == pytest.approx(fs[-1, 2], rel=0.05)
+    # Its physics relaxes by multigrid CG (as `hapticell run`'s), unless
+    # told otherwise; both converge to the same force.
+    cg = hc.HapticScene(model, hc.Material.liver(), 0.005, physics_period_ticks=5, method="cg")
+    assert cg.tick_path(path)[-1, 2] == pytest.approx(ft[-1, 2], rel=0.02)
+    with pytest.raises(ValueError, match="method"):
+        hc.HapticScene(model, hc.Material.liver(), 0.005, method="gauss")
 
 
 def test_supports_and_materials_change_the_answer(model):

@@ -11,8 +11,8 @@ use crate::model::VisualModel;
 
 /// Cube edge of the viewer's built-in liver (m), as `hapticell demo`'s: a
 /// smooth surface and dent, about 24,000 nodes for the two loops' physics
-/// thread (with `--single-rate` a coarse liver, `--spacing 0.015`, keeps
-/// 1 kHz).
+/// thread (single-rate, only a coarse liver such as
+/// `Setup::demo_with(0.015)` keeps 1 kHz).
 pub const DEMO_SPACING_M: f64 = 0.004;
 
 /// A model ready to be opened by the viewer.
