@@ -300,6 +300,15 @@ impl<T: Real> Cnn<T> {
         }
     }
 
+    /// [`Cnn::reference_norm`] by the fast kernels' sparse form where the
+    /// network runs them.
+    pub(crate) fn reference_norm_any(&mut self) -> f64 {
+        match self.fast_f32() {
+            Some(c) => c.reference_norm_fast(),
+            None => self.reference_norm(),
+        }
+    }
+
     /// This network as `Cnn<f32>` when it is one and uses the fast kernels.
     fn fast_f32(&mut self) -> Option<&mut Cnn<f32>> {
         (self as &mut dyn Any)

@@ -92,6 +92,16 @@ impl Default for TwoLoopConfig {
     }
 }
 
+impl TwoLoopConfig {
+    /// Threads of the physics step by default: two (the physics thread and
+    /// a worker; the haptic thread mostly sleeps between its ticks), one on
+    /// a one-core machine. `hapticell run scenarios/bench/liver-smooth-1khz.toml
+    /// --threads N` reports the physics' rate for each.
+    pub fn default_threads() -> usize {
+        std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
+    }
+}
+
 /// The adaptive physics period over the longest recent step time.
 pub const PERIOD_MARGIN: f64 = 1.25;
 

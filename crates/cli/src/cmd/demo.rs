@@ -182,7 +182,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         Loops::SingleRate { threads: 1 }
     } else {
         Loops::Two {
-            config: TwoLoopConfig::default(),
+            config: TwoLoopConfig {
+                threads: TwoLoopConfig::default_threads(),
+                ..TwoLoopConfig::default()
+            },
             tick_s: 1.0 / args.rate,
         }
     };

@@ -98,10 +98,11 @@ pub struct RunArgs {
     pub spin_us: f64,
 
     /// Threads of the network's step: with two loops the physics thread
-    /// and N-1 persistent workers; with --single-rate the haptic thread and
-    /// N-1 workers (1 to 64; default 1).
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub threads: usize,
+    /// and N-1 persistent workers (default 2, or 1 on a one-core machine);
+    /// with --single-rate the haptic thread and N-1 workers (default 1).
+    /// 1 to 64.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
 
     /// Step the whole network inside every haptic tick, as before the two
     /// loops: the loop's rate is then the physics' rate (a large model
@@ -196,12 +197,12 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
     // force from its own inputs: --record (and replay) run single-rate.
     let loops = if args.single_rate || args.record || args.replay.is_some() {
         Loops::SingleRate {
-            threads: args.threads,
+            threads: args.threads.unwrap_or(1),
         }
     } else {
         Loops::Two {
             config: TwoLoopConfig {
-                threads: args.threads,
+                threads: args.threads.unwrap_or_else(TwoLoopConfig::default_threads),
                 stall_timeout_s: args.physics_timeout,
                 period_s: args.physics_period,
                 ..TwoLoopConfig::default()
@@ -323,8 +324,10 @@ pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
             args.physics_period
         );
     }
-    if !(1..=64).contains(&args.threads) {
-        bail!("--threads {}: use 1 to 64", args.threads);
+    if let Some(n) = args.threads
+        && !(1..=64).contains(&n)
+    {
+        bail!("--threads {n}: use 1 to 64");
     }
     if let Some(rec) = &args.replay {
         return replay_run(&args, rec, &out).map(|()| Value::Null);

@@ -116,6 +116,10 @@ pub const HERTZ_MARGIN: f64 = 3.0;
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
 
+/// Time constant of the tool velocity the renderer's damping term uses
+/// (s): a first-order low-pass of the tool centre's differences.
+pub const VELOCITY_FILTER_S: f64 = 0.005;
+
 /// What the haptic side needs to compute the tissue's force near the tool
 /// until the next physics step (module docs). Plain data: `Copy`, no
 /// allocation, published through a wait-free buffer.
@@ -132,6 +136,12 @@ pub struct ContactModel {
     /// The contact stiffness `S = -dF/dc` (N/m), symmetric and positive
     /// semi-definite.
     pub stiffness_n_per_m: Mat3,
+    /// The tool's velocity over the step (m/s): its motion from the last
+    /// step's centre over the time step.
+    pub tool_velocity_m_s: [f64; 3],
+    /// The tissue's Kelvin-Voigt relaxation time `tau` (s): the contact's
+    /// damping as seen by the tool is `tau S` (module docs).
+    pub relaxation_s: f64,
     /// Cells held by the tool after the step.
     pub held: u32,
     /// `r_c`, tool radius plus node radius (m).
@@ -162,6 +172,8 @@ impl ContactModel {
         tool_m: [0.0; 3],
         force_n: [0.0; 3],
         stiffness_n_per_m: [[0.0; 3]; 3],
+        tool_velocity_m_s: [0.0; 3],
+        relaxation_s: 0.0,
         held: 0,
         contact_radius_m: 0.0,
         cell_stiffness_n_per_m: 0.0,
@@ -187,13 +199,22 @@ impl ContactModel {
     /// assert_eq!(m.force_at([0.0, 0.0, 0.016]), ([0.0; 3], false));
     /// ```
     pub fn force_at(&self, c: [f64; 3]) -> ([f64; 3], bool) {
+        self.force_at_moving(c, self.tool_velocity_m_s)
+    }
+
+    /// [`ContactModel::force_at`] for a tool moving at `v` (m/s): the held
+    /// cells' force also changes by the contact's damping, `-tau S (v -
+    /// v_k)` with `v_k` the tool's velocity over the step (module docs).
+    pub fn force_at_moving(&self, c: [f64; 3], v: [f64; 3]) -> ([f64; 3], bool) {
         if self.fault.is_some() {
             return ([0.0; 3], false);
         }
         let (mut f, mut touch) = ([0.0; 3], false);
         if self.held > 0 {
             let d = sub(c, self.tool_m);
-            let s = mat_vec(&self.stiffness_n_per_m, d);
+            let dv = sub(v, self.tool_velocity_m_s);
+            let moved: [f64; 3] = std::array::from_fn(|a| d[a] + self.relaxation_s * dv[a]);
+            let s = mat_vec(&self.stiffness_n_per_m, moved);
             let held = sub(self.force_n, s);
             if dot(held, self.force_n) > 0.0 {
                 (f, touch) = (held, true);
@@ -233,6 +254,9 @@ pub struct PhysicsSide<T: Real> {
     cell_stiffness_n_per_m: f64,
     max_stiffness_n_per_m: f64,
     secant_scale_m: f64,
+    relaxation_s: f64,
+    /// The tool centre of the last step (m).
+    last_tool_m: Option<[f64; 3]>,
 }
 
 impl<T: Real> PhysicsSide<T> {
@@ -259,6 +283,7 @@ impl<T: Real> PhysicsSide<T> {
         } else {
             0.0
         };
+        let relaxation_s = relaxation_time_s(scene.cnn());
         Self {
             stiffness: [[0.0; 3]; 3],
             last: None,
@@ -267,6 +292,8 @@ impl<T: Real> PhysicsSide<T> {
             cell_stiffness_n_per_m: cell_k,
             max_stiffness_n_per_m: max_k,
             secant_scale_m: SECANT_SCALE_CELLS * h,
+            relaxation_s,
+            last_tool_m: None,
             scene,
         }
     }
@@ -296,6 +323,7 @@ impl<T: Real> PhysicsSide<T> {
         self.scene.reset();
         self.stiffness = [[0.0; 3]; 3];
         self.last = None;
+        self.last_tool_m = None;
     }
 
     /// One physics step of `dt_s` with the tool centre at `tool_center_m`
@@ -311,10 +339,16 @@ impl<T: Real> PhysicsSide<T> {
         *out = self.scene.physics_step(tool_center_m, dt_s);
         self.steps += 1;
         self.time_s += dt_s;
+        let v = match self.last_tool_m.replace(tool_center_m) {
+            Some(c0) => sub(tool_center_m, c0).map(|x| x / dt_s),
+            None => [0.0; 3],
+        };
         let mut m = ContactModel {
             step: self.steps,
             time_s: self.time_s,
             tool_m: tool_center_m,
+            tool_velocity_m_s: v,
+            relaxation_s: self.relaxation_s,
             contact_radius_m: self.scene.contact_radius_m(),
             cell_stiffness_n_per_m: self.cell_stiffness_n_per_m,
             ..ContactModel::EMPTY
@@ -431,6 +465,22 @@ impl<T: Real> PhysicsSide<T> {
     }
 }
 
+/// The network's Kelvin-Voigt relaxation time (s): the ratio of the
+/// viscous to the elastic templates' centre blocks (traces), the largest
+/// over its templates (zero without viscosity).
+fn relaxation_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
+    use crate::template::CENTER;
+    let trace = |t: &[T]| (0..3).map(|a| t[9 * CENTER + 4 * a].to_f64x()).sum::<f64>();
+    cnn.elastic
+        .iter()
+        .zip(&cnn.viscous)
+        .map(|(k, c)| {
+            let (tk, tc) = (trace(k), trace(c));
+            if tk > 0.0 && tc.is_finite() { tc / tk } else { 0.0 }
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The haptic half: the latest contact models, evaluated at the tool every
 /// tick, blended, through the force pipeline (module docs).
 #[derive(Debug, Clone)]
@@ -444,6 +494,9 @@ pub struct ForceRenderer {
     last_raw_n: [f64; 3],
     last_tool_m: [f64; 3],
     in_contact: bool,
+    /// The tool centre at the last render and its filtered velocity.
+    rendered_at_m: Option<[f64; 3]>,
+    velocity_m_s: [f64; 3],
 }
 
 impl ForceRenderer {
@@ -460,6 +513,8 @@ impl ForceRenderer {
             last_raw_n: [0.0; 3],
             last_tool_m: [f64::NAN; 3],
             in_contact: false,
+            rendered_at_m: None,
+            velocity_m_s: [0.0; 3],
         }
     }
 
@@ -511,6 +566,21 @@ impl ForceRenderer {
         self.since_new_ticks = 0;
         self.last_raw_n = [0.0; 3];
         self.in_contact = false;
+        self.rendered_at_m = None;
+        self.velocity_m_s = [0.0; 3];
+    }
+
+    /// The tool's velocity for the damping term (m/s): its centre's
+    /// differences, low-passed over [`VELOCITY_FILTER_S`].
+    fn track_velocity(&mut self, c: [f64; 3], dt_s: f64) -> [f64; 3] {
+        if let Some(c0) = self.rendered_at_m.replace(c) {
+            let k = dt_s / (VELOCITY_FILTER_S + dt_s);
+            for a in 0..3 {
+                let v = (c[a] - c0[a]) / dt_s;
+                self.velocity_m_s[a] += k * (v - self.velocity_m_s[a]);
+            }
+        }
+        self.velocity_m_s
     }
 
     /// Stage 1, read: the device position in the scene and the tool
@@ -532,11 +602,12 @@ impl ForceRenderer {
             tool_center_m: c,
             ..TickOutput::default()
         };
-        let (f_new, touch_new) = self.current.force_at(c);
+        let v = self.track_velocity(c, dt_s);
+        let (f_new, touch_new) = self.current.force_at_moving(c, v);
         let n = u64::from(self.blend_ticks);
         let a = ((self.since_new_ticks + 1).min(n) as f64) / n as f64;
         let (raw, touch) = if a < 1.0 {
-            let (f_old, touch_old) = self.previous.force_at(c);
+            let (f_old, touch_old) = self.previous.force_at_moving(c, v);
             (
                 std::array::from_fn(|i| (1.0 - a) * f_old[i] + a * f_new[i]),
                 touch_old || touch_new,

@@ -157,7 +157,7 @@ impl<T: Real> Cnn<T> {
     /// the cell update instead).
     pub(crate) fn relax_mgcg(&mut self, opts: &SolveOptions) -> Option<SolveReport> {
         let slot = self.step_hierarchy()?;
-        let reference = self.reference_norm();
+        let reference = self.reference_norm_any();
         if reference <= flush_floor::<T>() || !reference.is_finite() {
             return Some(self.zero_free(reference));
         }
