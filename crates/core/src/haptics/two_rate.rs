@@ -364,7 +364,12 @@ impl<T: Real> PhysicsSide<T> {
         m.held = out.contacts as u32;
         m.indentation_m = out.indentation_m;
         if out.contacts > 0 {
-            self.update_stiffness(tool_center_m, f, out.contacts, out.indentation_m);
+            // On the tissue's own coordinate: a Kelvin-Voigt force follows
+            // `c + tau v` (its damping is `tau` times its stiffness), so the
+            // secant of the force over it is the stiffness alone, also
+            // while the tool speeds up, stops or turns.
+            let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v[a]);
+            self.update_stiffness(g, f, out.contacts, out.indentation_m);
         } else {
             self.stiffness = [[0.0; 3]; 3];
             self.last = None;
@@ -476,7 +481,11 @@ fn relaxation_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
         .zip(&cnn.viscous)
         .map(|(k, c)| {
             let (tk, tc) = (trace(k), trace(c));
-            if tk > 0.0 && tc.is_finite() { tc / tk } else { 0.0 }
+            if tk > 0.0 && tc.is_finite() {
+                tc / tk
+            } else {
+                0.0
+            }
         })
         .fold(0.0, f64::max)
 }
