@@ -18,11 +18,19 @@
 //! on the tool after it, the model is the local linear response
 //!
 //! ```text
-//! F(c) = F_k - S (c - c_k)                       (cells held)
+//! F(c, v) = F_k - S (c - c_k + tau (v - v_k))     (cells held)
 //! ```
 //!
 //! where `S` (3 x 3, symmetric, positive semi-definite, N/m) is the contact
-//! stiffness as the tool sees it. The tissue is linear (up to the output
+//! stiffness as the tool sees it, `v` the tool's velocity (low-passed over
+//! [`VELOCITY_FILTER_S`]), `v_k = (c_k - c_(k-1)) / T` its velocity over
+//! the step, and `tau` the tissue's retardation time: its viscous
+//! templates are the elastic ones scaled by `tau` (`crate::material`), so
+//! its quasi-static force is a function of `c + tau v` and the contact's
+//! damping is `tau S`, which only dissipates. The secant below is taken
+//! over that coordinate too (`s = (c_k + tau v_k) - (c_(k-1) + tau
+//! v_(k-1))`), so it measures the stiffness alone also while the tool
+//! speeds up, stops or turns. The tissue is linear (up to the output
 //! saturation), so for a fixed contact set the response is exactly linear
 //! in the tool's displacement; what the model must capture is the rate at
 //! which the force changes while the tool moves, which for Kelvin-Voigt
