@@ -49,7 +49,7 @@ pub const COVER_CM: f64 = 16.0;
 pub(crate) struct StepCache<T: Real> {
     /// Most recently used last, each with the `(cv, cm)` it was built for.
     hierarchies: Vec<Hierarchy<T>>,
-    vectors: Option<Vectors<T>>,
+    vectors: Option<MgCgVectors<T>>,
     /// Set when the hierarchy cannot be built for this network.
     unavailable: bool,
 }
@@ -83,8 +83,6 @@ pub(crate) struct MgCgVectors<T: Real> {
     pub p: Field3<T>,
     pub q: Field3<T>,
 }
-
-type Vectors<T> = MgCgVectors<T>;
 
 impl<T: Real> MgCgVectors<T> {
     pub(crate) fn new(n: usize) -> Self {
