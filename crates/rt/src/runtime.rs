@@ -304,6 +304,9 @@ pub struct RunReport {
     pub safety: SafetyConfig,
     /// Largest force sent (N).
     pub max_force_n: f64,
+    /// The device fault that ended the run, if one did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_fault: Option<String>,
 }
 
 /// A running loop.
@@ -553,6 +556,7 @@ impl Running {
             recorded_ticks: w.recorded,
             safety: self.safety,
             max_force_n: h.max_force_n,
+            device_fault: h.device.fault().map(str::to_owned),
         };
         Ok((report, h.logic.into_sim()))
     }
@@ -587,6 +591,11 @@ fn haptic_loop(
     let mut consecutive = 0u32;
     let mut pending_fault = false;
     let mut max_force_n: f64 = 0.0;
+    // After a device fault the loop runs on until the watchdog has called
+    // the device silent and ramped the force out, then ends.
+    let fault_ticks =
+        ((cfg.safety.silent_timeout_s + cfg.safety.ramp_out_s) * cfg.rate_hz).ceil() as u64 + 1;
+    let mut fault_tick: Option<u64> = None;
     if let Some(h) = cfg.thread_hook {
         h(ThreadEvent::Started);
     }
@@ -596,7 +605,10 @@ fn haptic_loop(
     let mut slot: u64 = 0;
     let mut tick: u64 = 0;
     let (mut prev_start, mut last_scheduled) = (0u64, t0);
-    while tick < max_ticks && !ctl.inner.stop.load(Ordering::Relaxed) {
+    while tick < max_ticks
+        && !ctl.inner.stop.load(Ordering::Relaxed)
+        && fault_tick.is_none_or(|f| tick < f + fault_ticks)
+    {
         let scheduled = t0 + slot * period_ns;
         let start = clock::wait_until_ns(scheduled, spin_ns);
         let cpu0 = clock::thread_cpu_ns();
@@ -634,6 +646,9 @@ fn haptic_loop(
                 status: out.status,
             },
         );
+        if fault_tick.is_none() && device.fault().is_some() {
+            fault_tick = Some(tick);
+        }
         let fmag =
             (out.force_n[0].powi(2) + out.force_n[1].powi(2) + out.force_n[2].powi(2)).sqrt();
         max_force_n = max_force_n.max(fmag);

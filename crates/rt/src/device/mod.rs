@@ -7,11 +7,14 @@
 //! * [`UdpDevice`]: a real device's driver process streaming over the
 //!   hapticell device protocol ([`crate::protocol`]);
 //! * [`VirtualDevice`]: positions set from another thread (the viewer's
-//!   mouse).
+//!   mouse);
+//! * [`falcon::FalconDevice`]: a Novint Falcon over USB, natively, or the
+//!   [`falcon::FalconEmulator`] speaking the same wire protocol.
 //!
 //! `read` and `write` are called inside the haptic tick: implementations
 //! must not block, allocate or log.
 
+pub mod falcon;
 mod scripted;
 mod udp;
 mod virtual_device;
@@ -79,6 +82,12 @@ pub trait Device: Send {
     fn read(&mut self, clock: &TickClock) -> DeviceSample;
     /// Sends the tick's force (inside the tick).
     fn write(&mut self, clock: &TickClock, out: &DeviceOutput);
+    /// A fault that ends the run (a USB error, an unplug), checked after
+    /// each tick's write; `None` while the device works. The device should
+    /// also go silent, so the watchdog ramps the force to zero.
+    fn fault(&self) -> Option<&'static str> {
+        None
+    }
     /// Counters for the run's report, as `(name, value)` (called after the
     /// run, may allocate).
     fn counters(&self) -> Vec<(&'static str, u64)> {
