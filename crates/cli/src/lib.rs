@@ -5,6 +5,8 @@
 //! the same functions, so a scenario run from Python writes the same files.
 
 pub mod cmd;
+pub mod devices;
+pub mod haply;
 pub mod live;
 pub mod output;
 pub mod scenario;

@@ -320,6 +320,13 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
             );
         }
     }
+    if let Some(fault) = &report.device_fault {
+        bail!(
+            "the device failed: {fault}; the force was ramped to zero and the run stopped after {:.2} s (its outputs are in {})",
+            report.ticks as f64 / report.rate_hz,
+            run.out.display()
+        );
+    }
     Ok((report, v))
 }
 

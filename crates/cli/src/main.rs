@@ -33,6 +33,8 @@ enum Command {
     View(cmd::view::ViewArgs),
     /// The performance benchmarks.
     Bench(cmd::bench::BenchArgs),
+    /// The haptic devices this machine can see, and what each needs.
+    Devices(cmd::devices::DevicesArgs),
 }
 
 /// Exit status of a command-line usage error (an unknown option, a
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cmd::run::run(a),
         Command::View(a) => cmd::view::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Devices(a) => cmd::devices::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

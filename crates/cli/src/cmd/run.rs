@@ -7,21 +7,21 @@
 //! the output folder, and the summary prints each stage's p50/p99/max.
 //! See `docs/runtime.md`.
 
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hapticell_core::haptics::{self};
 use hapticell_core::{Cnn, Real};
+use hapticell_rt::Simulation;
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
-use hapticell_rt::device::{Device, ScriptedDevice, Trajectory, UdpConfig, UdpDevice};
+use hapticell_rt::device::Trajectory;
 use hapticell_rt::record::{self, Recording};
 use hapticell_rt::session::{self, Loops, SceneSpec};
 use hapticell_rt::two_loop::TwoLoopConfig;
-use hapticell_rt::{Simulation, protocol};
 use serde_json::{Value, json};
 
+use crate::devices::{self, DeviceChoice, DeviceContext};
 use crate::live::{LiveRun, Stop, live, prepare_out_dir};
 use crate::scenario::Scenario;
 use crate::scenario::build::Model;
@@ -32,8 +32,11 @@ use crate::scenario::build::Model;
     long_about = "The real-time haptic loop without a window: the scenario's tissue and tool, \
 stepped by a haptic thread at a fixed rate on absolute deadlines. The device is the scenario's \
 [tool] path unless --device says otherwise: `scripted:FILE` (a CSV of t,x,y,z keyframes, linear \
-in between) or `udp:ADDR` (a device bridge speaking the hapticell device protocol, see \
-docs/device-protocol.md; `udp` alone binds 127.0.0.1:47800). Writes stats.json (rate, period and \
+in between), `udp:ADDR` (a device bridge speaking the hapticell device protocol, see \
+docs/device-protocol.md; `udp` alone binds 127.0.0.1:47800), `falcon[:N]` (a Novint Falcon on \
+USB, driven natively; it needs Novint's firmware file, --firmware), `falcon-emulator` (a \
+software Falcon whose hand follows the scenario's tool path) or `haply[:URL]` (a Haply Inverse3 \
+through Haply's Inverse Service); see docs/devices.md. Writes stats.json (rate, period and \
 compute percentiles, the percentiles of each stage of the tick: read, collide, step, react, \
 render; overruns by cause, watchdog events) and force.csv (t,x,y,z,fx,fy,fz,contact) to the \
 output folder. Ctrl-C stops the run cleanly.",
@@ -43,9 +46,18 @@ pub struct RunArgs {
     /// The scenario file (TOML, SI units).
     pub scenario: PathBuf,
 
-    /// The device: `scripted:FILE` or `udp:ADDR` (default: the scenario's `[tool]` path).
+    /// The device: `scripted:FILE`, `udp[:ADDR]`, `falcon[:N]`,
+    /// `falcon-emulator` or `haply[:URL]` (default: the scenario's `[tool]`
+    /// path). `hapticell devices` lists what is attached.
     #[arg(long, value_name = "SPEC")]
     pub device: Option<String>,
+
+    /// The Novint Falcon's firmware image (Novint's, not shipped: see
+    /// docs/devices.md), loaded when the Falcon has none running. Default:
+    /// $HAPTICELL_FALCON_FIRMWARE, then `[falcon] firmware` in
+    /// ~/.config/hapticell/devices.toml.
+    #[arg(long, value_name = "FILE")]
+    pub firmware: Option<PathBuf>,
 
     /// Tick rate (Hz), 100 to 10000.
     #[arg(
@@ -56,7 +68,9 @@ pub struct RunArgs {
     )]
     pub rate: f64,
 
-    /// Run time (s). Default: to the end of a scripted path; until Ctrl-C for udp.
+    /// Run time (s). Default: to the end of a scripted path (the
+    /// falcon-emulator's hand follows the scenario's); until Ctrl-C for a
+    /// hand-held device.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
 
@@ -87,7 +101,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
 
-    /// Scene position of the device origin for a udp device (m), as X,Y,Z
+    /// Scene position of the device origin (a udp device's zero, a
+    /// Falcon's or an Inverse3's workspace centre) (m), as X,Y,Z
     /// (default: the first point of the scenario's tool path, or just above
     /// the top centre of the model).
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
@@ -175,7 +190,7 @@ fn parse_vec3(s: &str) -> Result<[f64; 3]> {
     Ok([v[0], v[1], v[2]])
 }
 
-fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
+fn prepare(args: &RunArgs, centred_device: bool) -> Result<Prepared> {
     let sc = Scenario::load(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model = Model::build(&sc).map_err(|e| anyhow::anyhow!("{e}"))?;
     let cnn = model.cnn;
@@ -222,7 +237,7 @@ fn prepare(args: &RunArgs, udp: bool) -> Result<Prepared> {
         haptics::DeviceSpec::preset(&device).unwrap_or_else(haptics::DeviceSpec::falcon),
         iterations,
     );
-    if udp {
+    if centred_device {
         scene.scene_offset_m = offset_m;
     }
     let sim = match args.precision.as_str() {
@@ -332,71 +347,26 @@ pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
     if let Some(rec) = &args.replay {
         return replay_run(&args, rec, &out).map(|()| Value::Null);
     }
-    let (kind, rest) = match &args.device {
-        None => ("tool", ""),
-        Some(s) => match s.split_once(':') {
-            Some((k, r)) => (k, r),
-            None => (s.as_str(), ""),
-        },
-    };
-    let udp = kind == "udp";
-    if !matches!(kind, "tool" | "scripted" | "udp") {
-        bail!(
-            "--device {:?}: unknown device; use scripted:FILE or udp:ADDR",
-            args.device.as_deref().unwrap_or("")
-        );
-    }
+    let choice = DeviceChoice::parse(args.device.as_deref())?;
     let rt = rt_policy(args.no_rt, &args.pin)?;
-    let prep = prepare(&args, udp)?;
-    let (device, duration): (Box<dyn Device>, Option<f64>) = match kind {
-        "tool" => {
-            let Some(path) = prep.path.clone() else {
-                bail!(
-                    "{} has no [tool] path: give --device scripted:FILE or --device udp:ADDR",
-                    args.scenario.display()
-                );
-            };
-            let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
-            (
-                Box::new(ScriptedDevice::new(path, prep.spec, "[tool].path")),
-                Some(d),
-            )
-        }
-        "scripted" => {
-            if rest.is_empty() {
-                bail!("--device scripted: give the trajectory file, scripted:FILE");
-            }
-            let path = Trajectory::load(Path::new(rest)).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let d = args.duration.unwrap_or(path.end_s().max(1.0 / args.rate));
-            (
-                Box::new(ScriptedDevice::new(path, prep.spec, rest)),
-                Some(d),
-            )
-        }
-        _ => {
-            let bind: SocketAddr = if rest.is_empty() {
-                SocketAddr::from(([127, 0, 0, 1], protocol::DEFAULT_PORT))
-            } else {
-                rest.parse().with_context(|| {
-                    format!("--device udp:{rest}: expected an address HOST:PORT")
-                })?
-            };
-            let dev = UdpDevice::bind(UdpConfig {
-                bind,
-                spec: prep.spec,
-                ..UdpConfig::default()
-            })
-            .with_context(|| format!("cannot bind udp:{bind}"))?;
-            if !args.quiet {
-                eprintln!(
-                    "listening on udp:{} (device origin at scene {:?} m); Ctrl-C to stop",
-                    dev.local_addr().map_or(bind, |a| a),
-                    prep.offset_m
-                );
-            }
-            (Box::new(dev), args.duration)
-        }
-    };
+    let prep = prepare(&args, choice.centred())?;
+    let opened = devices::open(
+        &choice,
+        &DeviceContext {
+            spec: prep.spec,
+            path: prep.path.as_ref(),
+            offset_m: prep.offset_m,
+            rate_hz: args.rate,
+            firmware: args.firmware.as_deref(),
+            quiet: args.quiet,
+        },
+    )
+    .with_context(|| format!("{}", args.scenario.display()))?;
+    // A script runs to its end; a hand-held device until Ctrl-C.
+    let duration = args
+        .duration
+        .or(opened.script_end_s.map(|e| e.max(1.0 / args.rate)));
+    let device = opened.device;
     let _lock = prepare_out_dir(&out, args.force)?;
     live(LiveRun {
         sim: prep.sim,

@@ -15,6 +15,8 @@
 //! must not block, allocate or log.
 
 pub mod falcon;
+#[cfg(feature = "haply")]
+pub mod haply;
 mod scripted;
 mod udp;
 mod virtual_device;
