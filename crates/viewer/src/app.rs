@@ -17,7 +17,7 @@ use crate::geometry::{MeshData, Vertex, append_arrow, colormap, smooth_normals, 
 use crate::model::VisualModel;
 use crate::profile::{FrameProfile, FrameTimes};
 use crate::render::{SceneCallback, SceneFrame};
-use crate::session::{Command, Frame, HapticSession, Loops};
+use crate::session::{Command, Frame, HapticSession};
 use crate::setup::Setup;
 use crate::{Loader, ViewerOptions};
 
@@ -106,7 +106,7 @@ impl ViewerApp {
         loader: Option<Loader>,
         shot_result: ShotResult,
     ) -> Result<Self, String> {
-        let (visual, session, material) = open(&setup, opts.rate_hz, opts.loops)?;
+        let (visual, session, material) = open(&setup, &opts)?;
         let (lo, hi) = visual.bounds_m;
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
         let mut camera = OrbitCamera::framing(lo, hi);
@@ -143,7 +143,9 @@ impl ViewerApp {
                 .as_ref()
                 .map(|p| p.display().to_string())
                 .unwrap_or_default(),
-            message: String::new(),
+            message: opts.device.as_ref().map_or(String::new(), |d| {
+                format!("the tool follows {} (not the mouse)", d.name)
+            }),
             frame: Frame::default(),
             pos: Vec::new(),
             mag: Vec::new(),
@@ -167,7 +169,11 @@ impl ViewerApp {
 
     /// Replaces the model by `setup` (the open-file control).
     fn reopen(&mut self, setup: Setup) -> Result<(), String> {
-        let (visual, session, material) = open(&setup, self.opts.rate_hz, self.opts.loops)?;
+        if self.opts.device.is_some() {
+            // One program at a time may hold a USB device: let it go first.
+            self.session.stop();
+        }
+        let (visual, session, material) = open(&setup, &self.opts)?;
         let (lo, hi) = visual.bounds_m;
         self.camera = OrbitCamera::framing(lo, hi);
         self.workspace = workspace(lo, hi, &setup);
@@ -213,6 +219,9 @@ impl ViewerApp {
     /// Where the device is this frame: a scripted press, a replay, or the
     /// mouse.
     fn drive_device(&mut self) {
+        if self.opts.device.is_some() {
+            return; // the device moves the tool
+        }
         if self.opts.press {
             // Approach over the first 60% of the frames, then hold.
             let n = self.opts.frames.max(1) as f32;
@@ -362,8 +371,7 @@ fn workspace(lo: [f32; 3], hi: [f32; 3], setup: &Setup) -> (Vec3, Vec3) {
 /// Builds the graphical model and starts the haptic loop for `setup`.
 fn open(
     setup: &Setup,
-    rate_hz: f64,
-    loops: Loops,
+    opts: &ViewerOptions,
 ) -> Result<(VisualModel, HapticSession, Material), String> {
     let visual = setup.visual().map_err(|e| e.to_string())?;
     let material = setup
@@ -373,7 +381,11 @@ fn open(
         .first()
         .copied()
         .unwrap_or_else(Material::liver);
-    let session = HapticSession::start(setup, loops, rate_hz)?;
+    let external = match &opts.device {
+        Some(d) => Some((d.open)(setup).map_err(|e| format!("{}: {e}", d.name))?),
+        None => None,
+    };
+    let session = HapticSession::start_with(setup, opts.loops, opts.rate_hz, external)?;
     Ok((visual, session, material))
 }
 

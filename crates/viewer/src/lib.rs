@@ -3,8 +3,9 @@
 //! The graphics loop of the paper (Fig. 1, 10-12): a liver surface linked
 //! to the physical model, drawn while the haptic loop runs on its own
 //! thread. The mouse is the device: a left drag moves the tool in the view
-//! plane, the wheel moves it in depth; the tool is drawn where the haptic
-//! thread has it, and the viewer only ever reads the haptic thread's latest
+//! plane, the wheel moves it in depth; or a haptic device does
+//! ([`ViewerOptions::device`]). The tool is drawn where the haptic thread
+//! has it, and the viewer only ever reads the haptic thread's latest
 //! published frame.
 //!
 //! Rendering: eframe/egui with wgpu; the 3D view is one lit, depth-tested
@@ -76,6 +77,37 @@ pub struct ViewerOptions {
     /// The camera's yaw and pitch (degrees) about the model, instead of
     /// the default view from the front and above (-90, 35).
     pub view_deg: Option<[f32; 2]>,
+    /// A haptic device to drive the scene instead of the mouse (a Falcon,
+    /// its emulator, an Inverse3, a UDP bridge), opened for each model.
+    pub device: Option<DeviceSource>,
+}
+
+/// Opens the device that drives a [`Setup`]'s tool: it reports positions
+/// around zero, which the scene offsets to the setup's tool start.
+pub type DeviceOpener =
+    Arc<dyn Fn(&Setup) -> Result<Box<dyn hapticell_rt::device::Device>, String> + Send + Sync>;
+
+/// A device for [`ViewerOptions::device`]: its name and how to open it.
+#[derive(Clone)]
+pub struct DeviceSource {
+    /// What the side panel shows (`falcon:0`, `falcon-emulator`).
+    pub name: String,
+    /// Opens it for a setup.
+    pub open: DeviceOpener,
+}
+
+impl std::fmt::Debug for DeviceSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DeviceSource")
+            .field("name", &self.name)
+            .finish()
+    }
+}
+
+impl PartialEq for DeviceSource {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && Arc::ptr_eq(&self.open, &other.open)
+    }
 }
 
 impl Default for ViewerOptions {
@@ -94,6 +126,7 @@ impl Default for ViewerOptions {
             msaa_samples: 1,
             vsync: true,
             view_deg: None,
+            device: None,
         }
     }
 }

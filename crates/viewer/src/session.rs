@@ -13,7 +13,7 @@ use std::time::Instant;
 use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{Fault, SessionMetrics};
 use hapticell_core::{Material, NodeId};
-use hapticell_rt::device::{DeviceInput, DeviceSpec, VirtualDevice, VirtualHandle};
+use hapticell_rt::device::{Device, DeviceInput, DeviceSpec, VirtualDevice, VirtualHandle};
 use hapticell_rt::runtime::{FieldSnapshot, RunConfig, Running};
 use hapticell_rt::session;
 use hapticell_rt::stats::Percentiles;
@@ -340,22 +340,32 @@ impl Simulation for ViewerSim {
 /// of `tick_s` (s), assembled as `hapticell run` assembles its own
 /// (`hapticell_rt::session`): the two loops on an f32 copy of the network,
 /// single-rate in f64 with [`crate::SOLVE_ITERATIONS`] per tick.
-pub fn scene_sim(setup: &Setup, loops: Loops, tick_s: f64) -> Result<Box<dyn Simulation>, String> {
+pub fn scene_sim(
+    setup: &Setup,
+    loops: Loops,
+    tick_s: f64,
+    scene_offset_m: [f64; 3],
+) -> Result<Box<dyn Simulation>, String> {
     let err = |e: &dyn std::fmt::Display| e.to_string();
     let label = setup.label.as_str();
+    let spec = |iterations| {
+        let mut spec = setup.scene_spec(iterations);
+        spec.scene_offset_m = scene_offset_m;
+        spec
+    };
     match loops {
         Loops::Two => {
             let loops = session::Loops::Two {
                 config: TwoLoopConfig::default(),
                 tick_s,
             };
-            let spec = setup.scene_spec(loops.iterations(crate::SOLVE_ITERATIONS));
+            let spec = spec(loops.iterations(crate::SOLVE_ITERATIONS));
             let cnn = setup.cnn.converted::<f32>().map_err(|e| err(&e))?;
             session::simulation(cnn, &spec, label, loops).map_err(|e| err(&e))
         }
         Loops::SingleRate => {
             let loops = session::Loops::SingleRate { threads: 1 };
-            let spec = setup.scene_spec(loops.iterations(crate::SOLVE_ITERATIONS));
+            let spec = spec(loops.iterations(crate::SOLVE_ITERATIONS));
             session::simulation(setup.cnn.clone(), &spec, label, loops).map_err(|e| err(&e))
         }
     }
@@ -383,17 +393,41 @@ impl HapticSession {
     /// scene stepped as `loops` says, with a virtual device at the setup's
     /// tool start, recording its probe's displacement.
     pub fn start(setup: &Setup, loops: Loops, rate_hz: f64) -> Result<Self, String> {
-        let inner = scene_sim(setup, loops, 1.0 / rate_hz)?;
+        Self::start_with(setup, loops, rate_hz, None)
+    }
+
+    /// [`Self::start`] with `external` driving the tool instead of the
+    /// virtual device: its positions (around zero) are offset to the
+    /// setup's tool start and reach the scene as they come (no speed
+    /// limit: the hand is the limit).
+    pub fn start_with(
+        setup: &Setup,
+        loops: Loops,
+        rate_hz: f64,
+        external: Option<Box<dyn Device>>,
+    ) -> Result<Self, String> {
         let tool_start_m = setup.tool_start_m;
-        let (sim, tx, extras_r) = ViewerSim::new(inner, ToolLimiter::new(tool_start_m));
-        let (device, handle) = VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
+        let offset = if external.is_some() {
+            tool_start_m
+        } else {
+            [0.0; 3]
+        };
+        let inner = scene_sim(setup, loops, 1.0 / rate_hz, offset)?;
+        let limiter = if external.is_some() {
+            ToolLimiter::with_limits(tool_start_m, 0.0, 0.0)
+        } else {
+            ToolLimiter::new(tool_start_m)
+        };
+        let (sim, tx, extras_r) = ViewerSim::new(inner, limiter);
+        let (virtual_device, handle) = VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
+        let device = external.unwrap_or_else(|| Box::new(virtual_device));
         let cfg = RunConfig {
             rate_hz,
             // 200 field snapshots a second at 1 kHz: enough for 60 fps.
             field_every: ((rate_hz / 200.0).round() as u32).max(1),
             ..RunConfig::default()
         };
-        let mut running = hapticell_rt::start(Box::new(sim), Box::new(device), cfg)
+        let mut running = hapticell_rt::start(Box::new(sim), device, cfg)
             .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
         let field = running.take_field_reader();
         let cnn = &setup.cnn;
@@ -656,6 +690,50 @@ mod tests {
         let (_, physics) = s.stop().expect("report");
         let physics = physics.expect("the two loops' physics report");
         assert!(physics.steps > 20, "{physics:?}");
+    }
+
+    /// The demo pressed by an emulated Falcon instead of the mouse: its
+    /// hand moves the grip down by the press depth, the tool follows, the
+    /// tissue pushes back, and the Falcon's motors push the grip up.
+    #[test]
+    fn an_emulated_falcon_drives_the_viewer_scene() {
+        use hapticell_rt::device::falcon::driver::device_from_scene;
+        use hapticell_rt::device::falcon::kinematics::WORKSPACE_CENTRE_M;
+        use hapticell_rt::device::falcon::{
+            EmulatorConfig, FalconConfig, FalconDevice, FalconEmulator,
+        };
+        let setup = crate::Setup::demo_with(0.01).unwrap();
+        let depth = [0, 1, 2].map(|i| setup.press_to_m[i] - setup.tool_start_m[i]);
+        let d = device_from_scene(depth);
+        let hand = move |t: f64| {
+            let k = t.min(1.0);
+            [0, 1, 2].map(|i| WORKSPACE_CENTRE_M[i] + k * d[i])
+        };
+        let (emu, handle) = FalconEmulator::new(EmulatorConfig {
+            hand: Some(Box::new(hand)),
+            ..EmulatorConfig::default()
+        });
+        let dev = FalconDevice::open(emu, FalconConfig::default()).unwrap();
+        let mut s =
+            HapticSession::start_with(&setup, Loops::Two, 1000.0, Some(Box::new(dev))).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1600));
+        let f = s.latest().clone();
+        assert!(f.contact, "{f:?}");
+        assert!(norm(f.force_n) > 0.05, "force {:?}", f.force_n);
+        assert!(f.probe_u_m[2] < -1e-4, "probe {:?}", f.probe_u_m);
+        // Scene +z is the Falcon's +y: the motors push the grip up.
+        assert!(
+            handle.motor_force_n()[1] > 0.05,
+            "{:?}",
+            handle.motor_force_n()
+        );
+        let (report, _) = s.stop().expect("report");
+        assert!(
+            report.device.contains("falcon-emulator"),
+            "{}",
+            report.device
+        );
+        assert!(report.device_fault.is_none());
     }
 
     fn demo_at_rest(loops: Loops, h: f64) {

@@ -49,6 +49,16 @@ pub struct ViewArgs {
     /// the front, 35 degrees above; -90,8 looks along the surface).
     #[arg(long, value_name = "YAW,PITCH", allow_hyphen_values = true)]
     pub view: Option<String>,
+
+    /// Drive the tool from a haptic device instead of the mouse:
+    /// `falcon[:N]`, `falcon-emulator` (its hand presses to the press point
+    /// and back), `haply[:URL]` or `udp[:ADDR]`; see docs/devices.md.
+    #[arg(long, value_name = "SPEC")]
+    pub device: Option<String>,
+
+    /// The Falcon's firmware file (see `run --firmware`).
+    #[arg(long, value_name = "FILE")]
+    pub firmware: Option<PathBuf>,
 }
 
 /// Runs `hapticell view`.
@@ -88,6 +98,10 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         Some(path) => Some(scenario_setup(path).map_err(anyhow::Error::msg)?),
         None => None,
     };
+    let device = match &args.device {
+        None => None,
+        Some(spec) => Some(device_source(spec, args.firmware.clone(), args.rate)?),
+    };
     let opts = hapticell_viewer::ViewerOptions {
         scenario: args.scenario,
         screenshot: args.screenshot,
@@ -105,6 +119,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         msaa_samples: args.msaa,
         vsync: !args.no_vsync,
         view_deg,
+        device,
         ..Default::default()
     };
     let loader: hapticell_viewer::Loader = std::sync::Arc::new(scenario_setup);
@@ -113,6 +128,52 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         None => hapticell_viewer::run_with(opts, hapticell_viewer::Setup::demo()?, Some(loader))?,
     }
     Ok(())
+}
+
+/// The viewer's `--device`: opened for each model it shows, the
+/// falcon-emulator's hand pressing to the setup's press point and back.
+#[cfg(feature = "viewer")]
+fn device_source(
+    spec: &str,
+    firmware: Option<PathBuf>,
+    rate_hz: f64,
+) -> anyhow::Result<hapticell_viewer::DeviceSource> {
+    use crate::devices::{self, DeviceChoice, DeviceContext};
+    use hapticell_rt::device::Trajectory;
+    let choice = DeviceChoice::parse(Some(spec))?;
+    if !choice.centred() {
+        anyhow::bail!(
+            "view --device {spec:?}: use a hand-held device (falcon[:N], falcon-emulator, haply[:URL], udp[:ADDR]); the mouse and --press are the viewer's scripts"
+        );
+    }
+    let open = move |setup: &hapticell_viewer::Setup| {
+        let (a, b) = (setup.tool_start_m, setup.press_to_m);
+        // Down over 2 s, held 2 s, up over 2 s.
+        let keys = [
+            [0.0, a[0], a[1], a[2]],
+            [2.0, b[0], b[1], b[2]],
+            [4.0, b[0], b[1], b[2]],
+            [6.0, a[0], a[1], a[2]],
+        ];
+        let press = Trajectory::from_keyframes(&keys).map_err(|e| e.to_string())?;
+        devices::open(
+            &choice,
+            &DeviceContext {
+                spec: setup.device,
+                path: Some(&press),
+                offset_m: setup.tool_start_m,
+                rate_hz,
+                firmware: firmware.as_deref(),
+                quiet: false,
+            },
+        )
+        .map(|o| o.device)
+        .map_err(|e| crate::one_line(&format!("{e:#}")))
+    };
+    Ok(hapticell_viewer::DeviceSource {
+        name: spec.to_string(),
+        open: std::sync::Arc::new(open),
+    })
 }
 
 /// Loads the scenario at `path` (the format of `simulate`) and builds what
