@@ -534,3 +534,84 @@ fn inputs_that_are_not_regular_files_are_refused() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn the_falcon_emulator_presses_the_scenario_through_the_whole_device_path() {
+    let d = tmp("falcon-emulator");
+    let sc = cube_scenario(&d, 1.0);
+    let out = d.join("o");
+    let o = bin()
+        .arg("run")
+        .arg(&sc)
+        .args(["--device", "falcon-emulator", "-q", "--no-rt", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(&o);
+    let s = stats(&out);
+    assert_eq!(s["device"], "falcon-emulator");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 1000, "the hand's script is the scenario's path, 1 s");
+    let c = &s["device_counters"];
+    assert!(
+        c["falcon_statuses"].as_u64().unwrap() > ticks * 9 / 10,
+        "{c}"
+    );
+    assert_eq!(c["falcon_malformed"], 0);
+    let rows = force_rows(&out);
+    // The emulated hand carries the grip down the path into the cube.
+    let z_min = rows.iter().map(|r| r[3]).fold(f64::MAX, f64::min);
+    assert!(z_min < 0.59, "pressed to {z_min}");
+    assert!(rows.iter().any(|r| r[7] == 1.0), "contact");
+    let fz_max = rows.iter().map(|r| r[6]).fold(f64::MIN, f64::max);
+    assert!(fz_max > 0.0, "the cube pushes back: {fz_max}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn device_errors_say_what_to_do() {
+    let d = tmp("device-errors");
+    let sc = cube_scenario(&d, 0.5);
+    let bad = d.join("firmware.bin");
+    std::fs::write(&bad, [1u8; 10]).unwrap();
+    for (args, want) in [
+        (
+            vec![
+                "--device",
+                "falcon-emulator",
+                "--firmware",
+                bad.to_str().unwrap(),
+            ],
+            "not a Falcon firmware image",
+        ),
+        (vec!["--device", "joystick"], "falcon-emulator"),
+        (vec!["--device", "falcon:x"], "the Falcon's number"),
+        (vec!["--device", "falcon:7"], "Falcon"),
+    ] {
+        let o = bin()
+            .arg("run")
+            .arg(&sc)
+            .args(&args)
+            .args(["-q", "--out"])
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        let e = one_line_error(&o);
+        assert!(e.contains(want), "{args:?}: {e}");
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn devices_lists_one_line_per_kind() {
+    let o = bin().arg("devices").output().unwrap();
+    ok(&o);
+    let text = String::from_utf8_lossy(&o.stdout);
+    for kind in ["falcon", "falcon-emulator", "haply", "udp"] {
+        assert!(
+            text.lines().any(|l| l.starts_with(kind)),
+            "{kind} missing:\n{text}"
+        );
+    }
+    assert!(text.lines().all(|l| l.contains("needs: ")), "{text}");
+}

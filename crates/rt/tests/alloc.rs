@@ -202,6 +202,31 @@ fn steady_state_ticks_allocate_nothing() {
     mover.join().unwrap();
     assert_eq!((bytes, count), (0, 0), "virtual run allocated");
 
+    // The Falcon driver over its emulated wire protocol: packets out and
+    // back, the stream parser, the forward kinematics and the force's
+    // motor commands, every tick, while the emulated hand presses the grip
+    // into a wall.
+    use hapticell_rt::device::falcon::kinematics::WORKSPACE_CENTRE_M;
+    use hapticell_rt::device::falcon::{
+        EmulatorConfig, FalconConfig, FalconDevice, FalconEmulator,
+    };
+    let (emu, _handle) = FalconEmulator::new(EmulatorConfig {
+        hand: Some(Box::new(|t: f64| {
+            let c = WORKSPACE_CENTRE_M;
+            [c[0], c[1] - 0.01 * t.min(0.8), c[2]]
+        })),
+        ..EmulatorConfig::default()
+    });
+    let falcon = FalconDevice::open(emu, FalconConfig::default()).unwrap();
+    let (bytes, count, ticks) = run_counted(
+        Box::new(SpringWall::new(0.0, 500.0)),
+        Box::new(falcon),
+        "falcon",
+        None,
+    );
+    assert_eq!(ticks, 800);
+    assert_eq!((bytes, count), (0, 0), "falcon run allocated");
+
     // The two loops: the haptic tick renders the physics thread's contact
     // models (and copies its displacement field) without allocating while
     // the physics steps a pressed block beside it.

@@ -361,7 +361,10 @@ pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
             quiet: args.quiet,
         },
     )
-    .with_context(|| format!("{}", args.scenario.display()))?;
+    .with_context(|| match &args.device {
+        Some(spec) => format!("--device {spec}"),
+        None => args.scenario.display().to_string(),
+    })?;
     // A script runs to its end; a hand-held device until Ctrl-C.
     let duration = args
         .duration
