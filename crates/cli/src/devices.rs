@@ -9,6 +9,7 @@
 //! | `falcon[:N]` | the N-th Novint Falcon on USB (from 0), natively |
 //! | `falcon-emulator` | a software Falcon on the same wire protocol, its hand following the scenario's tool path |
 //! | `haply[:URL]` | a Haply Inverse3 through Haply's Inverse Service |
+//! | `haply-emulator` | an emulated Inverse Service and Inverse3, its hand following the tool path |
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -42,6 +43,8 @@ pub enum DeviceChoice {
     FalconEmulator,
     /// A Haply Inverse3 through the Inverse Service at this URL.
     Haply(Option<String>),
+    /// The emulated Inverse Service and Inverse3.
+    HaplyEmulator,
 }
 
 impl DeviceChoice {
@@ -74,8 +77,9 @@ impl DeviceChoice {
             }),
             "falcon-emulator" if rest.is_empty() => Self::FalconEmulator,
             "haply" => Self::Haply((!rest.is_empty()).then(|| rest.to_string())),
+            "haply-emulator" if rest.is_empty() => Self::HaplyEmulator,
             _ => bail!(
-                "--device {spec:?}: unknown device; use scripted:FILE, udp[:ADDR], falcon[:N], falcon-emulator or haply[:URL] (`hapticell devices` lists what is attached)"
+                "--device {spec:?}: unknown device; use scripted:FILE, udp[:ADDR], falcon[:N], falcon-emulator, haply[:URL] or haply-emulator (`hapticell devices` lists what is attached)"
             ),
         })
     }
@@ -186,6 +190,15 @@ pub fn open(choice: &DeviceChoice, ctx: &DeviceContext) -> Result<Opened> {
         DeviceChoice::Haply(url) => Opened {
             device: crate::haply::open(url.as_deref(), ctx.spec)?,
             script_end_s: None,
+        },
+        DeviceChoice::HaplyEmulator => Opened {
+            device: crate::haply::open_emulator(
+                ctx.path,
+                ctx.offset_m,
+                1.0 / ctx.rate_hz,
+                ctx.spec,
+            )?,
+            script_end_s: ctx.path.map(Trajectory::end_s),
         },
     })
 }
@@ -305,6 +318,19 @@ pub fn list() -> Vec<DeviceLine> {
         needs: "nothing".into(),
     });
     lines.push(crate::haply::probe_line());
+    lines.push(DeviceLine {
+        spec: "haply-emulator".into(),
+        state: if cfg!(feature = "haply") {
+            "available (an emulated Inverse Service and Inverse3 on a local port)".into()
+        } else {
+            "not in this build".into()
+        },
+        needs: if cfg!(feature = "haply") {
+            "nothing".into()
+        } else {
+            "a build with `--features haply`".into()
+        },
+    });
     lines.push(DeviceLine {
         spec: "udp[:ADDR]".into(),
         state: format!(

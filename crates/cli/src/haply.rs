@@ -1,8 +1,8 @@
 //! The Haply Inverse3 as a `--device`: through Haply's Inverse Service
 //! (the `haply` crate) when this build has the `haply` feature.
 
-use anyhow::{Result, bail};
-use hapticell_rt::device::{Device, DeviceSpec};
+use anyhow::Result;
+use hapticell_rt::device::{Device, DeviceSpec, Trajectory};
 
 use crate::devices::DeviceLine;
 
@@ -22,9 +22,44 @@ pub fn open(url: Option<&str>, spec: DeviceSpec) -> Result<Box<dyn Device>> {
     #[cfg(not(feature = "haply"))]
     {
         let _ = spec;
-        bail!(
-            "haply:{url}: this hapticell was built without Haply support; build it with `cargo build --release --features haply` (it needs OpenSSL's headers: apt-get install libssl-dev pkg-config)"
-        )
+        anyhow::bail!("haply:{url}: {NOT_BUILT}")
+    }
+}
+
+#[cfg(not(feature = "haply"))]
+const NOT_BUILT: &str = "this hapticell was built without Haply support; build it with `cargo build --release --features haply` (it needs OpenSSL's headers: apt-get install libssl-dev pkg-config)";
+
+/// Starts the emulated Inverse Service, its hand following `path` (scene
+/// positions, relative to `offset_m`), `step_s` per frame, and connects to
+/// it.
+pub fn open_emulator(
+    path: Option<&Trajectory>,
+    offset_m: [f64; 3],
+    step_s: f64,
+    spec: DeviceSpec,
+) -> Result<Box<dyn Device>> {
+    #[cfg(feature = "haply")]
+    {
+        use hapticell_rt::device::haply::{InverseDevice, InverseEmulator};
+        let path = path.cloned();
+        let hand = move |t: f64| match &path {
+            Some(p) => {
+                let q = p.sample(t).0;
+                [0, 1, 2].map(|i| q[i] - offset_m[i])
+            }
+            None => [0.0; 3],
+        };
+        // The emulator's thread ends when the device disconnects.
+        let emu = InverseEmulator::start(Box::new(hand), step_s, None)
+            .map_err(|e| anyhow::anyhow!("haply-emulator: {e}"))?;
+        let dev = InverseDevice::connect(emu.url(), spec)
+            .map_err(|e| anyhow::anyhow!("haply-emulator: {e}"))?;
+        Ok(Box::new(dev))
+    }
+    #[cfg(not(feature = "haply"))]
+    {
+        let _ = (path, offset_m, step_s, spec);
+        anyhow::bail!("haply-emulator: {NOT_BUILT}")
     }
 }
 

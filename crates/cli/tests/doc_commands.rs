@@ -177,6 +177,14 @@ fn every_documented_command_line_runs_as_written() {
             .clone()
     };
     let needs_data = |args: &[String]| args.iter().any(|a| a.contains("../shared/"));
+    // A real Falcon or Inverse3 on the desk: shown in the docs, not run
+    // here (their emulated paths are, by the same pages and the tests).
+    let needs_hardware = |args: &[String]| {
+        args.windows(2).any(|w| {
+            w[0] == "--device"
+                && (w[1] == "falcon" || w[1].starts_with("falcon:") || w[1].starts_with("haply"))
+        })
+    };
 
     let _lock = drawing();
     let screen = if commands.iter().any(|c| c.1[0] == "view") {
@@ -186,6 +194,13 @@ fn every_documented_command_line_runs_as_written() {
     };
     let mut failures = Vec::new();
     for (n, (at, args)) in commands.iter().enumerate() {
+        if needs_hardware(args) {
+            eprintln!(
+                "not run (needs the device): {at}: hapticell {}",
+                args.join(" ")
+            );
+            continue;
+        }
         if needs_data(args) && !shared.is_dir() {
             assert!(
                 !hapticell_testkit::data_required(),

@@ -61,9 +61,9 @@ fn link_error(e: TransferError) -> LinkError {
 impl NusbLink {
     /// Opens the `index`-th Falcon (from 0) and claims its interface.
     pub fn open(index: usize) -> Result<Self, String> {
-        let devices = nusb::list_devices().wait().map_err(|e| {
-            format!("no Falcon: this machine's USB devices cannot be listed ({e})")
-        })?;
+        let devices = nusb::list_devices()
+            .wait()
+            .map_err(|e| format!("no Falcon: this machine's USB devices cannot be listed ({e})"))?;
         let mut falcons =
             devices.filter(|d| d.vendor_id() == VENDOR_ID && d.product_id() == PRODUCT_ID);
         let Some(info) = falcons.nth(index) else {
