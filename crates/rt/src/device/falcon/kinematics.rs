@@ -173,25 +173,52 @@ pub fn joint_jacobian(q: &LegAngles) -> [[f64; 3]; 3] {
 }
 
 /// The grip position (m) whose thigh angles are `theta1` (rad), by Newton's
-/// method from `guess`, converged to [`ANGLE_TOLERANCE_RAD`]; `None` when it
-/// does not converge (out of reach).
+/// method from `guess`, converged to [`ANGLE_TOLERANCE_RAD`]; `None` when
+/// no pose of the arms gives them. Far from the guess (where a straight
+/// Newton path would leave the arms' reach) it walks the angles there
+/// from the guess's own in steps, each solved from the last.
 pub fn forward(theta1: [f64; 3], guess: [f64; 3]) -> Option<[f64; 3]> {
+    if let Some(x) = newton(theta1, guess) {
+        return Some(x);
+    }
+    let start = inverse(guess).or_else(|| inverse(WORKSPACE_CENTRE_M))?;
+    let mut x = if inverse(guess).is_some() {
+        guess
+    } else {
+        WORKSPACE_CENTRE_M
+    };
+    // Steps that halve where a solve fails and grow where it succeeds.
+    let (mut s, mut h) = (0.0f64, 0.125f64);
+    while s < 1.0 {
+        let to = (s + h).min(1.0);
+        let t = [0, 1, 2].map(|i| start.theta1[i] + to * (theta1[i] - start.theta1[i]));
+        match newton(t, x) {
+            Some(next) => {
+                (x, s) = (next, to);
+                h = (2.0 * h).min(0.25);
+            }
+            None if h > 1.0 / 4096.0 => h *= 0.5,
+            None => return None,
+        }
+    }
+    Some(x)
+}
+
+/// Newton's method with a backtracking step on `inverse(x) = theta1`.
+fn newton(theta1: [f64; 3], guess: [f64; 3]) -> Option<[f64; 3]> {
     let residual = |x: [f64; 3]| -> Option<([f64; 3], LegAngles)> {
         let q = inverse(x)?;
         Some(([0, 1, 2].map(|i| theta1[i] - q.theta1[i]), q))
     };
     let norm = |r: [f64; 3]| r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let mut x = guess;
-    let (mut r, mut q) = residual(x).or_else(|| {
-        x = WORKSPACE_CENTRE_M;
-        residual(x)
-    })?;
+    let (mut r, mut q) = residual(x)?;
     for _ in 0..MAX_NEWTON_STEPS {
         if norm(r) <= ANGLE_TOLERANCE_RAD {
             return Some(x);
         }
         let step = solve3(&joint_jacobian(&q), r)?;
-        // Backtrack until the residual falls (or the grip stays in reach).
+        // Backtrack until the residual falls (and the grip stays in reach).
         let mut lambda = 1.0;
         loop {
             let trial = [0, 1, 2].map(|i| x[i] + lambda * step[i]);
@@ -345,6 +372,43 @@ mod tests {
             let err = (0..3).map(|i| (x[i] - p[i]).abs()).fold(0.0, f64::max);
             assert!(err < 1e-9, "{p:?} -> {x:?}");
         }
+    }
+
+    #[test]
+    fn position_from_encoders_converges_over_the_reachable_range() {
+        // Every pose of the Falcon's workspace (10 cm wide, z from 7.5 to
+        // 17.5 cm): its encoder counts give it back within a tenth of a
+        // millimetre (the counts' rounding), from the fixed start of
+        // `position_m`.
+        let (mut reached, mut worst) = (0usize, 0.0f64);
+        for i in -10..=10 {
+            for j in -10..=10 {
+                for k in -7..=13 {
+                    let p = [
+                        0.005 * f64::from(i),
+                        0.005 * f64::from(j),
+                        0.11 + 0.005 * f64::from(k),
+                    ];
+                    let Some(q) = inverse(p) else { continue };
+                    let Some(enc) = q
+                        .theta1
+                        .iter()
+                        .map(|&t| theta_to_encoder(t))
+                        .collect::<Option<Vec<_>>>()
+                    else {
+                        continue;
+                    };
+                    let Some(x) = position_m([enc[0], enc[1], enc[2]]) else {
+                        panic!("{p:?} {enc:?} {:?}", forward(q.theta1, WORKSPACE_CENTRE_M))
+                    };
+                    let err = (0..3).map(|a| (x[a] - p[a]).abs()).fold(0.0, f64::max);
+                    worst = worst.max(err);
+                    reached += 1;
+                }
+            }
+        }
+        assert!(reached > 5000, "{reached} poses");
+        assert!(worst < 1e-4, "worst {worst} m");
     }
 
     #[test]
