@@ -34,6 +34,7 @@ use haply::device_model::ServiceData;
 use tungstenite::stream::MaybeTlsStream;
 use tungstenite::{Message, WebSocket};
 
+use super::seqlock::SeqWords;
 use super::{Device, DeviceInput, DeviceOutput, DeviceSample, DeviceSpec, TickClock};
 use crate::clock;
 
@@ -47,13 +48,12 @@ pub const ANSWER_TIMEOUT: Duration = Duration::from_millis(200);
 const FAULT_NONE: u8 = 0;
 const FAULT_LOST: u8 = 1;
 
+/// The cursor (position and velocity as f64 bits, and the
+/// `CLOCK_MONOTONIC` of the state, ns, 0 before the first) behind a
+/// sequence lock; the force and the worker's flags in plain atomics.
 #[derive(Debug, Default)]
 struct Shared {
-    /// Odd while the worker writes.
-    seq: AtomicU64,
-    pos_vel: [AtomicU64; 6],
-    /// `CLOCK_MONOTONIC` of the last new state (ns); 0 before the first.
-    stamp_ns: AtomicU64,
+    cursor: SeqWords<7>,
     force: [AtomicU64; 3],
     stop: AtomicBool,
     fault: AtomicU8,
@@ -61,34 +61,14 @@ struct Shared {
 
 impl Shared {
     fn publish(&self, pos_vel: [f64; 6]) {
-        let seq = self.seq.load(Ordering::Relaxed);
-        self.seq.store(seq.wrapping_add(1), Ordering::Relaxed);
-        std::sync::atomic::fence(Ordering::Release);
-        for (slot, v) in self.pos_vel.iter().zip(pos_vel) {
-            slot.store(v.to_bits(), Ordering::Relaxed);
-        }
-        self.stamp_ns.store(clock::mono_ns(), Ordering::Relaxed);
-        self.seq.store(seq.wrapping_add(2), Ordering::Release);
+        let b = pos_vel.map(f64::to_bits);
+        self.cursor
+            .write([b[0], b[1], b[2], b[3], b[4], b[5], clock::mono_ns()]);
     }
 
     fn read(&self) -> Option<([f64; 6], u64)> {
-        for _ in 0..64 {
-            let s0 = self.seq.load(Ordering::Acquire);
-            if s0 % 2 == 1 {
-                std::hint::spin_loop();
-                continue;
-            }
-            let v = self
-                .pos_vel
-                .each_ref()
-                .map(|a| f64::from_bits(a.load(Ordering::Relaxed)));
-            let stamp = self.stamp_ns.load(Ordering::Relaxed);
-            std::sync::atomic::fence(Ordering::Acquire);
-            if self.seq.load(Ordering::Relaxed) == s0 {
-                return Some((v, stamp));
-            }
-        }
-        None
+        let w = self.cursor.read(64)?;
+        Some(([0, 1, 2, 3, 4, 5].map(|i| f64::from_bits(w[i])), w[6]))
     }
 
     fn force(&self) -> [f64; 3] {

@@ -18,6 +18,7 @@ pub mod falcon;
 #[cfg(feature = "haply")]
 pub mod haply;
 mod scripted;
+mod seqlock;
 mod udp;
 mod virtual_device;
 

@@ -3,17 +3,16 @@
 //! force back the same way.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::seqlock::SeqWords;
 use super::{Device, DeviceInput, DeviceOutput, DeviceSample, DeviceSpec, TickClock};
 
-/// Nine f64 slots (position, velocity, force) behind a sequence lock.
+/// Position, velocity (as f64 bits) and buttons behind a sequence lock;
+/// the force back in plain atomics.
 #[derive(Debug, Default)]
 struct Shared {
-    /// Odd while the setter writes.
-    seq: AtomicU64,
-    pos_vel: [AtomicU64; 6],
-    buttons: AtomicU32,
+    input: SeqWords<7>,
     force: [AtomicU64; 3],
 }
 
@@ -57,15 +56,16 @@ impl VirtualDevice {
 impl VirtualHandle {
     /// Sets the tool's position (m), velocity (m/s) and buttons.
     pub fn set(&self, position_m: [f64; 3], velocity_m_s: [f64; 3], buttons: u32) {
-        let s = &*self.shared;
-        let seq = s.seq.load(Ordering::Relaxed);
-        s.seq.store(seq.wrapping_add(1), Ordering::Relaxed);
-        std::sync::atomic::fence(Ordering::Release);
-        for (i, v) in position_m.iter().chain(&velocity_m_s).enumerate() {
-            s.pos_vel[i].store(v.to_bits(), Ordering::Relaxed);
-        }
-        s.buttons.store(buttons, Ordering::Relaxed);
-        s.seq.store(seq.wrapping_add(2), Ordering::Release);
+        let (p, v) = (position_m, velocity_m_s);
+        self.shared.input.write([
+            p[0].to_bits(),
+            p[1].to_bits(),
+            p[2].to_bits(),
+            v[0].to_bits(),
+            v[1].to_bits(),
+            v[2].to_bits(),
+            u64::from(buttons),
+        ]);
     }
 
     /// The force the runtime sent last (N), after the safety stage.
@@ -81,25 +81,15 @@ impl Device for VirtualDevice {
     }
 
     fn read(&mut self, _clock: &TickClock) -> DeviceSample {
-        let s = &*self.shared;
         // A few tries; if the setter keeps writing, keep the last value.
-        for _ in 0..8 {
-            let a = s.seq.load(Ordering::Acquire);
-            if a % 2 == 1 {
-                std::hint::spin_loop();
-                continue;
-            }
-            let v: [f64; 6] =
-                [0, 1, 2, 3, 4, 5].map(|i| f64::from_bits(s.pos_vel[i].load(Ordering::Relaxed)));
-            let buttons = s.buttons.load(Ordering::Relaxed);
-            std::sync::atomic::fence(Ordering::Acquire);
-            if s.seq.load(Ordering::Relaxed) == a && v.iter().all(|x| x.is_finite()) {
+        if let Some(w) = self.shared.input.read(8) {
+            let v = [0, 1, 2, 3, 4, 5].map(|i| f64::from_bits(w[i]));
+            if v.iter().all(|x| x.is_finite()) {
                 self.last = DeviceInput {
                     position_m: [v[0], v[1], v[2]],
                     velocity_m_s: [v[3], v[4], v[5]],
-                    buttons,
+                    buttons: w[6] as u32,
                 };
-                break;
             }
         }
         DeviceSample {
