@@ -20,13 +20,22 @@
 //! ```
 
 #![warn(missing_docs)]
+//!
+//! On the web (`wasm32`) there are no threads and no POSIX clock: the
+//! real-time runtime ([`runtime`], [`clock`]) and the network client are
+//! not built there; the simulations, the session assembly, the safety
+//! stage, the buffers and the devices' data types are, and a caller steps
+//! a [`Simulation`] in its own time.
 
+#[cfg(not(target_arch = "wasm32"))]
 pub mod client;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod clock;
 pub mod device;
 pub mod protocol;
 pub mod record;
 pub mod ring;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod runtime;
 pub mod safety;
 pub mod scene;
@@ -35,8 +44,10 @@ pub mod sim;
 pub mod stats;
 pub mod triple;
 pub mod two_loop;
+pub mod two_rate;
 pub mod workers;
 
+#[cfg(not(target_arch = "wasm32"))]
 pub use runtime::{Control, RtError, RunConfig, RunReport, Running, start};
 pub use safety::SafetyConfig;
 pub use sim::{SimOutput, Simulation, TissueState};

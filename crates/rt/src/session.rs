@@ -26,6 +26,7 @@ use hapticell_core::haptics::{
 use crate::scene::SceneSim;
 use crate::sim::Simulation;
 use crate::two_loop::{TwoLoopConfig, TwoLoopError, TwoLoopSim};
+use crate::two_rate::TwoRateSim;
 use crate::workers::PoolError;
 
 /// How the network is stepped against the haptic tick.
@@ -43,6 +44,13 @@ pub enum Loops {
         /// The haptic tick's period (s).
         tick_s: f64,
     },
+    /// The two loops' algorithm in simulated time on the calling thread
+    /// ([`crate::two_rate`]): a physics step every `period_ticks` ticks.
+    /// For a caller without threads (the web viewer) and for replays.
+    Simulated {
+        /// Haptic ticks per physics step.
+        period_ticks: u32,
+    },
 }
 
 impl Loops {
@@ -54,7 +62,9 @@ impl Loops {
     pub fn iterations(&self, scenario_max: usize) -> usize {
         match self {
             Loops::SingleRate { .. } => scenario_max.min(25),
-            Loops::Two { .. } => scenario_max.min(REALTIME_PHYSICS_SOLVE.max_iterations),
+            Loops::Two { .. } | Loops::Simulated { .. } => {
+                scenario_max.min(REALTIME_PHYSICS_SOLVE.max_iterations)
+            }
         }
     }
 }
@@ -91,7 +101,7 @@ impl SceneSpec {
     pub fn scene_config(&self, loops: &Loops) -> SceneConfig {
         let mut cfg = SceneConfig::new(self.tool_radius_m);
         cfg.device = self.device;
-        if let Loops::Two { .. } = loops {
+        if let Loops::Two { .. } | Loops::Simulated { .. } = loops {
             cfg.solve = REALTIME_PHYSICS_SOLVE;
         }
         cfg.solve.max_iterations = self.iterations.max(1);
@@ -116,8 +126,8 @@ pub enum SessionError {
 
 /// The simulation of `cnn` (its constraints and loads set) with `spec`'s
 /// tool and device, stepped as `loops` says: a [`SceneSim`] single-rate,
-/// a [`TwoLoopSim`] (which starts its physics thread) on two loops;
-/// `label` names it in reports.
+/// a [`TwoLoopSim`] (which starts its physics thread) on two loops, a
+/// [`TwoRateSim`] in simulated time; `label` names it in reports.
 pub fn simulation<T: Real>(
     cnn: hapticell_core::Cnn<T>,
     spec: &SceneSpec,
@@ -128,5 +138,6 @@ pub fn simulation<T: Real>(
     Ok(match loops {
         Loops::SingleRate { threads } => Box::new(SceneSim::with_threads(scene, label, threads)?),
         Loops::Two { config, tick_s } => Box::new(TwoLoopSim::start(scene, label, config, tick_s)?),
+        Loops::Simulated { period_ticks } => Box::new(TwoRateSim::new(scene, period_ticks, label)),
     })
 }

@@ -198,7 +198,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     // The physics thread steps in f32 (the fast kernels); a single-rate
     // tick in f64, as before.
     let sim = match loops {
-        Loops::Two { .. } => {
+        Loops::Two { .. } | Loops::Simulated { .. } => {
             session::simulation(cnn.converted::<f32>()?, &scene, "demo liver", loops)?
         }
         Loops::SingleRate { .. } => session::simulation(cnn, &scene, "demo liver", loops)?,

@@ -12,7 +12,10 @@
 //! [`std::time::Instant`] (two reads per stage, a few tens of nanoseconds
 //! each where the OS maps the clock into the process); [`StageClock::Off`]
 //! reads no clock and reports zeros; [`StageClock::Custom`] takes any
-//! monotonic nanosecond counter (a test's fake clock, a cycle counter).
+//! monotonic nanosecond counter (a test's fake clock, a cycle counter,
+//! the browser's `performance.now()`). On `wasm32` there is no monotonic
+//! clock without the host's JavaScript: there `Monotonic` reads no clock,
+//! as `Off` does, and a caller that has one passes it as `Custom`.
 //! Nothing here allocates.
 //!
 //! ```
@@ -25,6 +28,7 @@
 //! assert_eq!(times.total_ns(), times.read_ns);
 //! ```
 
+#[cfg(not(target_arch = "wasm32"))]
 use std::time::Instant;
 
 /// A stage of the haptic tick, in the order the tick runs them. (Not the
@@ -127,7 +131,8 @@ impl StageTimes {
 /// Where stage timers read the time.
 #[derive(Debug, Clone, Copy, Default)]
 pub enum StageClock {
-    /// [`std::time::Instant`]: the OS's monotonic clock (the default).
+    /// [`std::time::Instant`]: the OS's monotonic clock (the default; on
+    /// `wasm32`, where there is none, no clock is read).
     #[default]
     Monotonic,
     /// No clock is read; every stage reads zero.
@@ -140,6 +145,7 @@ pub enum StageClock {
 /// A point in time as the timer's clock gives it.
 #[derive(Debug, Clone, Copy)]
 enum Mark {
+    #[cfg(not(target_arch = "wasm32"))]
     Instant(Instant),
     Ns(u64),
     Off,
@@ -165,7 +171,10 @@ impl StageTimer {
     #[inline]
     fn mark(&self) -> Mark {
         match self.clock {
+            #[cfg(not(target_arch = "wasm32"))]
             StageClock::Monotonic => Mark::Instant(Instant::now()),
+            #[cfg(target_arch = "wasm32")]
+            StageClock::Monotonic => Mark::Off,
             StageClock::Off => Mark::Off,
             StageClock::Custom(now) => Mark::Ns(now()),
         }
@@ -174,6 +183,7 @@ impl StageTimer {
     #[inline]
     fn since(&self, start: Mark) -> u64 {
         match (start, self.clock) {
+            #[cfg(not(target_arch = "wasm32"))]
             (Mark::Instant(t), _) => u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX),
             (Mark::Ns(t), StageClock::Custom(now)) => now().saturating_sub(t),
             _ => 0,

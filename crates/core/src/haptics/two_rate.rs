@@ -765,6 +765,11 @@ impl<T: Real> TwoRateScene<T> {
         out
     }
 
+    /// Clears the session metrics of the rendered force.
+    pub fn reset_metrics(&mut self) {
+        self.renderer.reset_metrics();
+    }
+
     /// Back to rest: both halves.
     pub fn reset(&mut self) {
         self.physics.reset();

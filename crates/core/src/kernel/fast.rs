@@ -105,7 +105,9 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use super::reference::{Mask, Operator, Sweep, TEMPLATE_LEN};
-use super::simd::{Fused, Madd, Split, V};
+#[cfg(target_arch = "x86_64")]
+use super::simd::Fused;
+use super::simd::{Madd, Split, V};
 use crate::exec::Executor;
 use crate::field::{Field3, FieldShare, FieldSliceMut};
 use crate::real::Real;

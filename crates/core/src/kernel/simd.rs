@@ -15,7 +15,8 @@ pub(crate) trait Madd: Copy {
     fn madd(acc: f32, a: f32, b: f32) -> f32;
 }
 
-/// `acc + a b` with one rounding (FMA).
+/// `acc + a b` with one rounding (FMA; the x86-64 levels' kernels).
+#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 pub(crate) struct Fused;
 
@@ -23,6 +24,7 @@ pub(crate) struct Fused;
 #[derive(Clone, Copy)]
 pub(crate) struct Split;
 
+#[cfg(target_arch = "x86_64")]
 impl Madd for Fused {
     #[inline(always)]
     fn madd(acc: f32, a: f32, b: f32) -> f32 {

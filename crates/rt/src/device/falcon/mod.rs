@@ -21,6 +21,7 @@ pub mod firmware;
 pub mod ftdi;
 pub mod kinematics;
 pub mod packet;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod usb;
 
 pub use driver::{FalconConfig, FalconCounters, FalconDevice, FalconError};
