@@ -4,7 +4,8 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+
+use web_time::Instant;
 
 use eframe::egui::{self, Color32, PointerButton, Sense};
 use eframe::egui_wgpu;
@@ -110,6 +111,7 @@ impl ViewerApp {
         let (lo, hi) = visual.bounds_m;
         let start = Vec3::from(setup.tool_start_m.map(|x| x as f32));
         let mut camera = OrbitCamera::framing(lo, hi);
+        camera.zoom(opts.zoom);
         if let Some([yaw, pitch]) = opts.view_deg {
             camera.yaw_rad = yaw.to_radians();
             camera.pitch_rad = pitch.to_radians().clamp(-1.55, 1.55);
@@ -171,7 +173,7 @@ impl ViewerApp {
     fn reopen(&mut self, setup: Setup) -> Result<(), String> {
         if self.opts.device.is_some() {
             // One program at a time may hold a USB device: let it go first.
-            self.session.stop();
+            self.session.halt();
         }
         let (visual, session, material) = open(&setup, &self.opts)?;
         let (lo, hi) = visual.bounds_m;
@@ -471,7 +473,15 @@ impl ViewerApp {
                 s.compute_p99_us, s.compute_max_us
             ));
             ui.end_row();
-            ui.label("overruns");
+            if s.physics_hz > 0.0 {
+                // Stepped in the frames: ticks a frame's budget dropped.
+                ui.label("physics");
+                ui.label(format!("{:.0} Hz", s.physics_hz));
+                ui.end_row();
+                ui.label("dropped ticks");
+            } else {
+                ui.label("overruns");
+            }
             ui.label(format!("{} of {}", s.overruns, s.ticks));
             ui.end_row();
             ui.label("graphics");
@@ -510,6 +520,12 @@ impl ViewerApp {
                         .speed(2.0),
                 )
                 .changed();
+            ui.end_row();
+            ui.label("Lame");
+            ui.label(format!(
+                "lambda {:.0} Pa, mu {:.0} Pa",
+                self.material.lambda_pa, self.material.mu_pa
+            ));
             ui.end_row();
         });
         if changed {
@@ -551,6 +567,48 @@ impl ViewerApp {
                 self.history.clear();
             }
         });
+        if cfg!(not(target_arch = "wasm32")) {
+            // Files: not on the web page, which has none.
+            self.file_controls(ui);
+        }
+        ui.separator();
+        ui.label(egui::RichText::new("Session").strong());
+        if let Some(m) = &self.frame.metrics {
+            egui::Grid::new("metrics").num_columns(2).show(ui, |ui| {
+                ui.label("time");
+                ui.label(format!("{:.1} s", m.time_s));
+                ui.end_row();
+                ui.label("peak force");
+                ui.label(format!("{:.3} N", m.peak_force_n));
+                ui.end_row();
+                ui.label("above safe");
+                ui.label(format!(
+                    "{:.2} s (> {:.1} N)",
+                    m.time_above_safe_s, m.safe_force_n
+                ));
+                ui.end_row();
+                ui.label("contact");
+                ui.label(format!(
+                    "{:.2} s, {} touches",
+                    m.contact_time_s, m.contacts_started
+                ));
+                ui.end_row();
+                ui.label("max indent");
+                ui.label(format!("{:.1} mm", m.max_indentation_m * 1e3));
+                ui.end_row();
+                ui.label("fault ticks");
+                ui.label(format!("{}", m.fault_ticks));
+                ui.end_row();
+            });
+        }
+        if !self.message.is_empty() {
+            ui.separator();
+            ui.label(&self.message);
+        }
+    }
+
+    /// Record and replay of the tool path, and the open-file control.
+    fn file_controls(&mut self, ui: &mut egui::Ui) {
         ui.separator();
         ui.label(egui::RichText::new("Record / replay (t,x,y,z)").strong());
         ui.text_edit_singleline(&mut self.record_path);
@@ -597,40 +655,6 @@ impl ViewerApp {
                 };
             }
         });
-        ui.separator();
-        ui.label(egui::RichText::new("Session").strong());
-        if let Some(m) = &self.frame.metrics {
-            egui::Grid::new("metrics").num_columns(2).show(ui, |ui| {
-                ui.label("time");
-                ui.label(format!("{:.1} s", m.time_s));
-                ui.end_row();
-                ui.label("peak force");
-                ui.label(format!("{:.3} N", m.peak_force_n));
-                ui.end_row();
-                ui.label("above safe");
-                ui.label(format!(
-                    "{:.2} s (> {:.1} N)",
-                    m.time_above_safe_s, m.safe_force_n
-                ));
-                ui.end_row();
-                ui.label("contact");
-                ui.label(format!(
-                    "{:.2} s, {} touches",
-                    m.contact_time_s, m.contacts_started
-                ));
-                ui.end_row();
-                ui.label("max indent");
-                ui.label(format!("{:.1} mm", m.max_indentation_m * 1e3));
-                ui.end_row();
-                ui.label("fault ticks");
-                ui.label(format!("{}", m.fault_ticks));
-                ui.end_row();
-            });
-        }
-        if !self.message.is_empty() {
-            ui.separator();
-            ui.label(&self.message);
-        }
     }
 
     fn plots(&mut self, ui: &mut egui::Ui) {
@@ -765,6 +789,26 @@ impl ViewerApp {
                 Color32::WHITE,
             );
         }
+        let st = &self.frame.stats;
+        let physics = if st.physics_hz > 0.0 {
+            format!(
+                "   physics {:.0} Hz ({:.2}x real time)",
+                st.physics_hz, st.sim_time_ratio
+            )
+        } else {
+            String::new()
+        };
+        painter.text(
+            rect.left_top() + egui::vec2(8.0, 8.0),
+            egui::Align2::LEFT_TOP,
+            format!(
+                "{:.0} fps   haptic {:.0} Hz{physics}",
+                self.fps(),
+                st.achieved_hz
+            ),
+            egui::FontId::monospace(12.0),
+            Color32::from_gray(200),
+        );
         painter.text(
             rect.left_bottom() + egui::vec2(8.0, -8.0),
             egui::Align2::LEFT_BOTTOM,
@@ -776,9 +820,10 @@ impl ViewerApp {
 }
 
 impl ViewerApp {
-    /// One JSON line about a saved screenshot: where the 3D view and the
-    /// tool are in pixels, and the loop rates.
-    fn shot_report(&self, path: &std::path::Path, ppp: f32) -> String {
+    /// One JSON line about the viewer's state (and a saved screenshot):
+    /// where the 3D view and the tool are in pixels, the loop rates, the
+    /// force.
+    fn state_json(&self, path: Option<&std::path::Path>, ppp: f32) -> String {
         let (view, tool) = match self.last_view {
             Some((rect, vp)) => {
                 let t = Vec3::from(self.frame.tool_m.map(|x| x as f32));
@@ -801,20 +846,23 @@ impl ViewerApp {
         };
         let f = &self.frame;
         let fm = f.force_n.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let shot = path.map_or("null".into(), |p| format!("{:?}", p.display().to_string()));
         format!(
-            "{{\"screenshot\":{:?},\"frames\":{},\"fps\":{:.2},\"fps_mean\":{:.2},\"profile_ms\":{},\"haptic_hz\":{:.2},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{},\"adapter\":{:?}}}",
-            path.display().to_string(),
+            "{{\"screenshot\":{shot},\"frames\":{},\"fps\":{:.2},\"fps_mean\":{:.2},\"profile_ms\":{},\"haptic_hz\":{:.2},\"physics_hz\":{:.2},\"sim_time_ratio\":{:.3},\"compute_p99_us\":{:.1},\"ticks\":{},\"view_px\":{view},\"tool_px\":{tool},\"tool_m\":[{:.5},{:.5},{:.5}],\"force_n\":{fm:.4},\"contact\":{},\"pressed\":{},\"adapter\":{:?}}}",
             self.frames,
             self.fps(),
             self.profile.mean_fps(),
             self.profile.json(),
             f.stats.achieved_hz,
+            f.stats.physics_hz,
+            f.stats.sim_time_ratio,
             f.stats.compute_p99_us,
             f.stats.ticks,
             f.tool_m[0],
             f.tool_m[1],
             f.tool_m[2],
             f.contact,
+            self.opts.press && self.frames as f32 >= 0.6 * self.opts.frames as f32,
             crate::ADAPTER.get().cloned().unwrap_or_default()
         )
     }
@@ -822,6 +870,7 @@ impl ViewerApp {
 
 /// One JSON line about a finished run of the haptic loop (and of the
 /// physics thread of the two loops: its rate and steps).
+#[cfg(not(target_arch = "wasm32"))]
 pub fn run_report_line(
     r: &hapticell_rt::RunReport,
     physics: Option<&hapticell_rt::two_loop::PhysicsReport>,
@@ -850,11 +899,14 @@ impl eframe::App for ViewerApp {
     }
 
     fn on_exit(&mut self) {
+        #[cfg(not(target_arch = "wasm32"))]
         if let Some((r, physics)) = self.session.stop()
             && self.opts.screenshot.is_some()
         {
             println!("{}", run_report_line(&r, physics.as_ref()));
         }
+        #[cfg(target_arch = "wasm32")]
+        self.session.halt();
     }
 
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
@@ -926,6 +978,10 @@ impl eframe::App for ViewerApp {
         });
 
         self.frames += 1;
+        #[cfg(target_arch = "wasm32")]
+        if self.frames.is_multiple_of(10) || self.opts.press {
+            crate::web::publish_state(&self.state_json(None, ui.ctx().pixels_per_point()));
+        }
         if let Some(path) = self.opts.screenshot.clone() {
             if !self.shot_requested && self.frames >= self.opts.frames.max(1) {
                 let slot = self.shot_image.clone();
@@ -940,7 +996,10 @@ impl eframe::App for ViewerApp {
             if let Some(img) = taken {
                 let r = save_png(&path, &img);
                 if r.is_ok() {
-                    println!("{}", self.shot_report(&path, ui.ctx().pixels_per_point()));
+                    println!(
+                        "{}",
+                        self.state_json(Some(&path), ui.ctx().pixels_per_point())
+                    );
                 }
                 if let Ok(mut out) = self.shot_result.lock() {
                     *out = Some(r);

@@ -15,6 +15,9 @@
 //! [`Setup`]. With [`ViewerOptions::screenshot`] set, the viewer draws
 //! [`ViewerOptions::frames`] frames, saves the last one as a PNG and exits
 //! (for headless checks under Xvfb).
+//!
+//! On the web (`wasm32`, [`web`]) the same application runs in a canvas,
+//! the scene stepped in its frames ([`session::Loops::Stepped`]).
 
 #![warn(missing_docs)]
 
@@ -22,13 +25,18 @@ pub mod app;
 pub mod camera;
 pub mod geometry;
 pub mod model;
+pub mod page;
 pub mod profile;
 pub mod render;
 pub mod session;
 pub mod setup;
+#[cfg(target_arch = "wasm32")]
+pub mod web;
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+#[cfg(not(target_arch = "wasm32"))]
+use std::sync::Mutex;
 
 pub use setup::{Setup, SetupError};
 
@@ -77,6 +85,9 @@ pub struct ViewerOptions {
     /// The camera's yaw and pitch (degrees) about the model, instead of
     /// the default view from the front and above (-90, 35).
     pub view_deg: Option<[f32; 2]>,
+    /// The camera's zoom over the default framing of the model (1: the
+    /// model's bounding sphere fills the view's height).
+    pub zoom: f32,
     /// A haptic device to drive the scene instead of the mouse (a Falcon,
     /// its emulator, an Inverse3, a UDP bridge), opened for each model.
     pub device: Option<DeviceSource>,
@@ -126,6 +137,7 @@ impl Default for ViewerOptions {
             msaa_samples: 1,
             vsync: true,
             view_deg: None,
+            zoom: 1.0,
             device: None,
         }
     }
@@ -151,8 +163,31 @@ pub enum ViewerError {
 /// The GPU adapter the window renders with, once it is open.
 pub(crate) static ADAPTER: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
+/// The application for eframe's creation context: the 3D view's renderer
+/// registered with the window's wgpu state, then the viewer.
+fn create_app(
+    cc: &eframe::CreationContext<'_>,
+    opts: ViewerOptions,
+    setup: Setup,
+    loader: Option<Loader>,
+    shot: app::ShotResult,
+) -> Result<Box<dyn eframe::App>, Box<dyn std::error::Error + Send + Sync>> {
+    let msaa = u32::from(opts.msaa_samples.max(1));
+    let rs = cc
+        .wgpu_render_state
+        .as_ref()
+        .ok_or("the wgpu renderer did not start")?;
+    let info = rs.adapter.get_info();
+    let _ = ADAPTER.set(format!("{} ({:?})", info.name, info.backend));
+    let renderer = render::SceneRenderer::new(&rs.device, rs.target_format, msaa);
+    rs.renderer.write().callback_resources.insert(renderer);
+    let app = app::ViewerApp::new(opts, setup, loader, shot)?;
+    Ok(Box::new(app))
+}
+
 /// Whether a display to open a window on is configured (`DISPLAY` or
 /// `WAYLAND_DISPLAY`).
+#[cfg(not(target_arch = "wasm32"))]
 pub fn has_display() -> bool {
     ["DISPLAY", "WAYLAND_DISPLAY"]
         .iter()
@@ -160,11 +195,13 @@ pub fn has_display() -> bool {
 }
 
 /// Opens the viewer on the built-in demo.
+#[cfg(not(target_arch = "wasm32"))]
 pub fn run(opts: ViewerOptions) -> Result<(), ViewerError> {
     run_with(opts, Setup::demo()?, None)
 }
 
 /// Opens the viewer on `setup`; `loader` serves the open-file control.
+#[cfg(not(target_arch = "wasm32"))]
 pub fn run_with(
     opts: ViewerOptions,
     setup: Setup,
@@ -205,24 +242,12 @@ pub fn run_with(
     };
     let shot: app::ShotResult = Arc::new(Mutex::new(None));
     let screenshot = opts.screenshot.clone();
-    let msaa = opts.msaa_samples.max(1) as u32;
     let result = {
         let shot = shot.clone();
         eframe::run_native(
             &title,
             native,
-            Box::new(move |cc| {
-                let rs = cc
-                    .wgpu_render_state
-                    .as_ref()
-                    .ok_or("the wgpu renderer did not start")?;
-                let info = rs.adapter.get_info();
-                let _ = ADAPTER.set(format!("{} ({:?})", info.name, info.backend));
-                let renderer = render::SceneRenderer::new(&rs.device, rs.target_format, msaa);
-                rs.renderer.write().callback_resources.insert(renderer);
-                let app = app::ViewerApp::new(opts, setup, loader, shot)?;
-                Ok(Box::new(app))
-            }),
+            Box::new(move |cc| create_app(cc, opts, setup, loader, shot)),
         )
     };
     result.map_err(|e| ViewerError::Window(e.to_string().replace('\n', " ")))?;

@@ -8,13 +8,18 @@
 //! thread.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
-use std::time::Instant;
+
+use web_time::Instant;
 
 use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{Fault, SessionMetrics};
 use hapticell_core::{Material, NodeId};
-use hapticell_rt::device::{Device, DeviceInput, DeviceSpec, VirtualDevice, VirtualHandle};
+use hapticell_rt::device::{Device, DeviceInput};
+#[cfg(not(target_arch = "wasm32"))]
+use hapticell_rt::device::{DeviceSpec, VirtualDevice, VirtualHandle};
+#[cfg(not(target_arch = "wasm32"))]
 use hapticell_rt::runtime::{FieldSnapshot, RunConfig, Running};
+use hapticell_rt::safety::{FLAG_DEVICE_OK, SafetyConfig, TickInput, TickLogic, TickOutcome};
 use hapticell_rt::session;
 use hapticell_rt::stats::Percentiles;
 use hapticell_rt::triple::{Reader, Writer, triple_buffer};
@@ -33,6 +38,13 @@ pub enum Loops {
     /// Every tick steps the whole network (f64, [`crate::SOLVE_ITERATIONS`]
     /// CG iterations): only coarse models keep 1 kHz.
     SingleRate,
+    /// The two loops' algorithm in simulated time, stepped in the viewer's
+    /// own frames (no threads: the web build): a physics step every
+    /// `period_ticks` ticks (`hapticell_rt::two_rate`).
+    Stepped {
+        /// Haptic ticks per physics step.
+        period_ticks: u32,
+    },
 }
 
 /// Tick times kept for the rolling compute percentile (about 1 s at 1 kHz).
@@ -54,6 +66,12 @@ pub struct LoopStats {
     pub overruns: u64,
     /// Ticks since the start.
     pub ticks: u64,
+    /// Physics steps per second of wall time, where the viewer steps the
+    /// scene in its frames (Hz; 0 otherwise).
+    pub physics_hz: f64,
+    /// Simulated time over wall time, where the viewer steps the scene in
+    /// its frames (1: real time; 0 otherwise).
+    pub sim_time_ratio: f64,
 }
 
 /// The latest state of the haptic loop, assembled by [`HapticSession::latest`].
@@ -368,15 +386,146 @@ pub fn scene_sim(
             let spec = spec(loops.iterations(crate::SOLVE_ITERATIONS));
             session::simulation(setup.cnn.clone(), &spec, label, loops).map_err(|e| err(&e))
         }
+        Loops::Stepped { period_ticks } => {
+            let loops = session::Loops::Simulated { period_ticks };
+            let spec = spec(loops.iterations(crate::SOLVE_ITERATIONS));
+            let cnn = setup.cnn.converted::<f32>().map_err(|e| err(&e))?;
+            session::simulation(cnn, &spec, label, loops).map_err(|e| err(&e))
+        }
     }
+}
+
+/// Ticks the frame-stepped loop runs at most per drawn frame: a frame
+/// that came late (a hidden browser tab, a stall) does not make the next
+/// one try to catch up with more than this much simulated time.
+pub const MAX_TICKS_PER_FRAME: u32 = 100;
+
+/// Wall time the frame-stepped loop spends stepping per drawn frame at
+/// most (ms); what does not fit is dropped and the tissue's clock falls
+/// behind the wall clock ([`SteppedLoop::sim_time_ratio`]).
+pub const STEP_BUDGET_MS: f64 = 40.0;
+
+/// The haptic loop stepped in the viewer's own frames, for a viewer
+/// without threads (the web build): each frame runs the ticks of the wall
+/// time since the last frame (at most [`MAX_TICKS_PER_FRAME`] and
+/// [`STEP_BUDGET_MS`]), each one the runtime's tick without the device's
+/// I/O: the simulation and the safety stage ([`TickLogic`]).
+pub struct SteppedLoop {
+    logic: TickLogic,
+    dt_s: f64,
+    tick: u64,
+    target_m: [f64; 3],
+    last: TickOutcome,
+    field: Vec<f32>,
+    last_wall: Option<Instant>,
+    /// Wall time not yet turned into ticks (s).
+    carry_s: f64,
+    /// Simulated and wall time since the start (s).
+    sim_s: f64,
+    wall_s: f64,
+    /// Ticks dropped because a frame's budget ran out.
+    dropped: u64,
+    period_ticks: u32,
+}
+
+impl SteppedLoop {
+    fn new(sim: ViewerSim, rate_hz: f64, tool_start_m: [f64; 3], period_ticks: u32) -> Self {
+        let field = vec![0.0; sim.field_len()];
+        let dt_s = 1.0 / rate_hz;
+        Self {
+            logic: TickLogic::new(Box::new(sim), SafetyConfig::default(), dt_s),
+            dt_s,
+            tick: 0,
+            target_m: tool_start_m,
+            last: TickOutcome {
+                tool_m: tool_start_m,
+                ..TickOutcome::default()
+            },
+            field,
+            last_wall: None,
+            carry_s: 0.0,
+            sim_s: 0.0,
+            wall_s: 0.0,
+            dropped: 0,
+            period_ticks,
+        }
+    }
+
+    /// Runs the ticks of the wall time since the last call.
+    fn advance(&mut self) {
+        let now = Instant::now();
+        let wall = self
+            .last_wall
+            .replace(now)
+            .map_or(0.0, |t| (now - t).as_secs_f64());
+        self.wall_s += wall;
+        self.carry_s += wall;
+        let mut n = (self.carry_s / self.dt_s).floor();
+        self.carry_s -= n * self.dt_s;
+        if n > f64::from(MAX_TICKS_PER_FRAME) {
+            self.dropped += (n as u64).saturating_sub(u64::from(MAX_TICKS_PER_FRAME));
+            n = f64::from(MAX_TICKS_PER_FRAME);
+        }
+        for i in 0..n as u32 {
+            if now.elapsed().as_secs_f64() * 1e3 > STEP_BUDGET_MS {
+                self.dropped += u64::from(n as u32 - i);
+                break;
+            }
+            let input = TickInput {
+                tick: self.tick,
+                device: DeviceInput {
+                    position_m: self.target_m,
+                    ..DeviceInput::default()
+                },
+                flags: FLAG_DEVICE_OK,
+            };
+            self.last = self.logic.step(&input);
+            self.tick += 1;
+            self.sim_s += self.dt_s;
+        }
+        self.logic.sim().write_field(&mut self.field);
+    }
+
+    /// Simulated time over wall time since the start (1: the tissue keeps
+    /// real time).
+    pub fn sim_time_ratio(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            self.sim_s / self.wall_s
+        } else {
+            1.0
+        }
+    }
+
+    /// Physics steps per second of wall time (Hz): one every
+    /// `period_ticks` ticks of simulated time.
+    pub fn physics_hz(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            (self.tick / u64::from(self.period_ticks.max(1))) as f64 / self.wall_s
+        } else {
+            0.0
+        }
+    }
+}
+
+/// How the viewer's haptic loop runs (one per viewer: its size does not
+/// matter).
+#[allow(clippy::large_enum_variant)]
+enum Backend {
+    /// The runtime's haptic thread.
+    #[cfg(not(target_arch = "wasm32"))]
+    Thread {
+        running: Option<Running>,
+        field: Option<Reader<FieldSnapshot>>,
+        device: VirtualHandle,
+    },
+    /// In the viewer's frames.
+    Stepped(Box<SteppedLoop>),
 }
 
 /// The running haptic loop, as the viewer sees it.
 pub struct HapticSession {
-    running: Option<Running>,
-    field: Option<Reader<FieldSnapshot>>,
+    backend: Backend,
     extras: Reader<Extras>,
-    device: VirtualHandle,
     commands: Sender<Command>,
     latest: Frame,
     rate_hz: f64,
@@ -419,23 +568,47 @@ impl HapticSession {
             ToolLimiter::new(tool_start_m)
         };
         let (sim, tx, extras_r) = ViewerSim::new(inner, limiter);
-        let (virtual_device, handle) = VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
-        let device = external.unwrap_or_else(|| Box::new(virtual_device));
-        let cfg = RunConfig {
-            rate_hz,
-            // 200 field snapshots a second at 1 kHz: enough for 60 fps.
-            field_every: ((rate_hz / 200.0).round() as u32).max(1),
-            ..RunConfig::default()
+        let backend = match loops {
+            Loops::Stepped { period_ticks } => {
+                if external.is_some() {
+                    return Err("a device needs the haptic thread: use the two loops".into());
+                }
+                Backend::Stepped(Box::new(SteppedLoop::new(
+                    sim,
+                    rate_hz,
+                    tool_start_m,
+                    period_ticks,
+                )))
+            }
+            #[cfg(not(target_arch = "wasm32"))]
+            Loops::Two | Loops::SingleRate => {
+                let (virtual_device, handle) =
+                    VirtualDevice::new(DeviceSpec::falcon(), tool_start_m);
+                let device = external.unwrap_or_else(|| Box::new(virtual_device));
+                let cfg = RunConfig {
+                    rate_hz,
+                    // 200 field snapshots a second at 1 kHz: enough for 60 fps.
+                    field_every: ((rate_hz / 200.0).round() as u32).max(1),
+                    ..RunConfig::default()
+                };
+                let mut running = hapticell_rt::start(Box::new(sim), device, cfg)
+                    .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
+                let field = running.take_field_reader();
+                Backend::Thread {
+                    running: Some(running),
+                    field,
+                    device: handle,
+                }
+            }
+            #[cfg(target_arch = "wasm32")]
+            Loops::Two | Loops::SingleRate => {
+                return Err("no threads here: the viewer steps the scene in its frames".into());
+            }
         };
-        let mut running = hapticell_rt::start(Box::new(sim), device, cfg)
-            .map_err(|e| format!("cannot start the haptic thread: {e}"))?;
-        let field = running.take_field_reader();
         let cnn = &setup.cnn;
         Ok(Self {
-            running: Some(running),
-            field,
+            backend,
             extras: extras_r,
-            device: handle,
             commands: tx,
             latest: Frame {
                 u_m: vec![[0.0; 3]; cnn.lattice().len()],
@@ -451,22 +624,40 @@ impl HapticSession {
         })
     }
 
-    /// Reads the latest snapshots (never waits) and returns them.
+    /// Reads the latest snapshots (never waits) and returns them; a
+    /// frame-stepped loop runs its ticks first.
     pub fn latest(&mut self) -> &Frame {
         let f = &mut self.latest;
-        if let Some(r) = self.running.as_mut() {
-            let t = r.tool();
-            f.t_s = t.t_s;
-            f.tool_m = t.tool_m;
-            f.force_n = t.force_n;
-            f.contact = t.contact;
-            f.stats.overruns = t.overruns;
-            f.stats.ticks = t.ticks;
-        }
-        if let Some(field) = self.field.as_mut() {
+        let field: Option<&[f32]> = match &mut self.backend {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread { running, field, .. } => {
+                if let Some(r) = running.as_mut() {
+                    let t = r.tool();
+                    f.t_s = t.t_s;
+                    f.tool_m = t.tool_m;
+                    f.force_n = t.force_n;
+                    f.contact = t.contact;
+                    f.stats.overruns = t.overruns;
+                    f.stats.ticks = t.ticks;
+                }
+                field.as_mut().map(|r| &r.read().displacement_m[..])
+            }
+            Backend::Stepped(s) => {
+                s.advance();
+                f.t_s = s.sim_s;
+                f.tool_m = s.last.tool_m;
+                f.force_n = s.last.force_n;
+                f.contact = s.last.contact;
+                f.stats.overruns = s.dropped;
+                f.stats.ticks = s.tick;
+                f.stats.physics_hz = s.physics_hz();
+                f.stats.sim_time_ratio = s.sim_time_ratio();
+                Some(&s.field[..])
+            }
+        };
+        if let Some(field) = field {
             // Cells in order, onto the padded lattice the drawing indexes.
-            let s = field.read();
-            for (&p, src) in self.cells.iter().zip(s.displacement_m.chunks_exact(3)) {
+            for (&p, src) in self.cells.iter().zip(field.chunks_exact(3)) {
                 if let Some(dst) = f.u_m.get_mut(p as usize) {
                     *dst = [src[0], src[1], src[2]];
                 }
@@ -504,8 +695,12 @@ impl HapticSession {
     }
 
     /// Moves the virtual device (m).
-    pub fn set_tool(&self, position_m: [f64; 3]) {
-        self.device.set(position_m, [0.0; 3], 0);
+    pub fn set_tool(&mut self, position_m: [f64; 3]) {
+        match &mut self.backend {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread { device, .. } => device.set(position_m, [0.0; 3], 0),
+            Backend::Stepped(s) => s.target_m = position_m,
+        }
     }
 
     /// Sends a command to the haptic thread.
@@ -513,20 +708,38 @@ impl HapticSession {
         let _ = self.commands.send(c);
     }
 
+    /// Stops the haptic loop (and the physics thread of the two loops).
+    pub fn halt(&mut self) {
+        match &mut self.backend {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread { .. } => {
+                let _ = self.stop();
+            }
+            Backend::Stepped(_) => {}
+        }
+    }
+
     /// Stops the haptic thread (and the physics thread of the two loops)
     /// and returns the runtime's report and the physics' (`None` if it was
-    /// stopped before or its thread failed).
+    /// stopped before, its thread failed, or the loop runs in the frames).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn stop(&mut self) -> Option<(hapticell_rt::RunReport, Option<PhysicsReport>)> {
-        let r = self.running.take()?;
+        let Backend::Thread { running, .. } = &mut self.backend else {
+            return None;
+        };
+        let r = running.take()?;
         r.control().stop();
         let (report, mut sim) = r.join().ok()?;
         Some((report, sim.physics_report()))
     }
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 impl Drop for HapticSession {
     fn drop(&mut self) {
-        if let Some(r) = self.running.take() {
+        if let Backend::Thread { running, .. } = &mut self.backend
+            && let Some(r) = running.take()
+        {
             r.control().stop();
             let _ = r.join();
         }

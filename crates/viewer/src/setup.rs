@@ -88,7 +88,7 @@ impl Setup {
         let z_contact = z_top + r + 0.5 * h;
         Ok(Self {
             label: format!(
-                "demo liver phantom, h = {} cm, {} nodes",
+                "demo liver phantom, h = {:.1} cm, {} nodes",
                 h * 100.0,
                 cnn.cell_count()
             ),
