@@ -16,7 +16,7 @@
 //! [`ViewerOptions::frames`] frames, saves the last one as a PNG and exits
 //! (for headless checks under Xvfb).
 //!
-//! On the web (`wasm32`, [`web`]) the same application runs in a canvas,
+//! On the web (`wasm32`, the `web` module) the same application runs in a canvas,
 //! the scene stepped in its frames ([`session::Loops::Stepped`]).
 
 #![warn(missing_docs)]

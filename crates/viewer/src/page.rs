@@ -1,6 +1,6 @@
 //! What the web page runs: its options from the URL's query and the
 //! built-in liver it opens. Plain Rust, so native tests check it; the
-//! browser side is [`crate::web`] (wasm32 only).
+//! browser side is `crate::web` (wasm32 only).
 //!
 //! ```
 //! use hapticell_viewer::page::options_from_query;

@@ -1,7 +1,7 @@
 //! # hapticell-web
 //!
 //! The entry point of the web build: when the page has loaded the
-//! WebAssembly module, [`main`] starts the viewer in the page's canvas
+//! WebAssembly module, `main` starts the viewer in the page's canvas
 //! (`hapticell_viewer::web`). `scripts/build-web.sh` builds it into
 //! `web/dist/`; on other targets this crate is empty.
 
