@@ -448,7 +448,8 @@ impl Engine {
     }
 }
 
-/// Runs one scenario into `out`.
+/// Runs one scenario into `out`: the solve (static, or the time steps of
+/// a dynamic run), then the series and the summary.
 fn simulate(
     sc: &Scenario,
     mut model: Model,
@@ -456,266 +457,372 @@ fn simulate(
     opts: &Outputs,
     progress: &mut Progress,
 ) -> Result<RunResult> {
-    let started = Instant::now();
-    let mesh = opts.vtk.then(|| VtkMesh::new(&model.cnn));
-    let mut rec = Recorder::new(&model, sc.tool.is_some());
-    let mut files: Vec<String> = Vec::new();
-    let mut peak = Peak::new();
-    let mut failure = None;
-    let solve_json;
-    let mut tool_json = None;
-    let engine = match sc.solve {
-        Solve::Static => {
-            model.apply(None);
-            let rep = model.cnn.solve_static(&model.options);
-            check_state(&model.cnn, 0.0)?;
-            check_residual(&rep, 0.0)?;
-            progress.inc()?;
-            peak.see(&model.cnn, 0.0);
-            if !rep.converged {
-                failure = Some(static_failure(&model, sc, &rep));
-            }
-            if rep.saturated > 0 {
-                warn_saturated(&model.cnn, rep.saturated as u64, "the solve");
-            }
-            rec.record(&model, &model.cnn, 0.0, 1.0);
-            if let Some(m) = &mesh {
-                out.write("result.vtu", m.render(&model.cnn, None, true).as_bytes())?;
-                files.push("result.vtu".into());
-            }
-            solve_json = json!({
-                "kind": "static",
-                "iterations": rep.iterations,
-                "relative_residual": rep.relative_residual,
-                "converged": rep.converged,
-                "saturated": rep.saturated,
-                "tolerance": sc.tolerance,
-                "method": method_name(sc),
-                "wall_time_s": started.elapsed().as_secs_f64(),
-            });
-            Engine::Plain(Box::new(model.cnn.clone()))
-        }
+    let mut run = Run {
+        sc,
+        out,
+        started: Instant::now(),
+        mesh: opts.vtk.then(|| VtkMesh::new(&model.cnn)),
+        rec: Recorder::new(&model, sc.tool.is_some()),
+        files: Vec::new(),
+        peak: Peak::new(),
+    };
+    let solved = match sc.solve {
+        Solve::Static => run.solve_static(&mut model, progress)?,
         Solve::Dynamic {
             dt_s,
             duration_s,
             output_every_s,
-        } => {
-            let mut engine = match &sc.tool {
-                None => Engine::Plain(Box::new(model.cnn.clone())),
-                Some(t) => {
-                    let tool = &t.item;
-                    let mut cfg = SceneConfig::new(tool.radius_m);
-                    cfg.device = DeviceSpec::preset(&tool.device)
-                        .expect("the device name was checked at load");
-                    cfg.solve = model.options;
-                    if sc.physics_period_steps.is_some() {
-                        cfg.solve.method = sc.physics_method;
-                    }
-                    let scene = HapticScene::new(model.cnn.clone(), cfg).map_err(|e| {
-                        sc.source
-                            .error(&t.key, format!("cannot set up the tool: {e}"))
-                    })?;
-                    match sc.physics_period_steps {
-                        None => Engine::Scene(Box::new(scene)),
-                        Some(m) => Engine::TwoRate(Box::new(TwoRateScene::new(scene, m))),
-                    }
-                }
-            };
-            let n = steps(dt_s, duration_s);
-            let every = ((output_every_s / dt_s).round() as u64).max(1);
-            // VTK frames: every `vtk_every`, or at the output times but at
-            // most about 50 of them (an ASCII frame of a large model is
-            // megabytes).
-            let vtk_every = match sc.vtk_every_s {
-                Some(v) => ((v / dt_s).round() as u64).max(1),
-                None => every.max(n.div_ceil(50)),
-            };
-            let mut frames: Vec<(f64, String)> = Vec::new();
-            let frame = |cnn: &Cnn<f64>, t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
-                if let Some(m) = mesh.as_ref().filter(|_| sc.vtk_frames) {
-                    let name = format!("frames/frame_{:06}.vtu", frames.len());
-                    out.write(&name, m.render(cnn, Some(t), false).as_bytes())?;
-                    frames.push((t, name));
-                }
-                Ok(())
-            };
-            rec.record(&model, engine.cnn(), 0.0, first_fraction(&model, 0.0));
-            if let Some(t) = &sc.tool {
-                rec.tool_row(0.0, t.item.position_at(0.0), [0.0; 3], false);
-            }
-            frame(engine.cnn(), 0.0, &mut frames)?;
-            let mut stats = StepStats::default();
-            for s in 1..=n {
-                let t = s as f64 * dt_s;
-                model.apply_on(engine.cnn_mut(), Some(t));
-                let rep = match (&mut engine, &sc.tool) {
-                    (Engine::Scene(scene), Some(tool)) => {
-                        let o = scene.tick(tool.item.position_at(t), dt_s);
-                        if let Some(f) = o.fault {
-                            bail!("the haptic scene reported a fault at t = {t} s: {f}");
-                        }
-                        if s % every == 0 || s == n {
-                            rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
-                        }
-                        Some(o.solve)
-                    }
-                    (Engine::TwoRate(scene), Some(tool)) => {
-                        let stepped = (s - 1) % u64::from(scene.period_ticks()) == 0;
-                        let o = scene.tick(tool.item.position_at(t), dt_s);
-                        if let Some(f) = o.fault {
-                            bail!("the haptic scene reported a fault at t = {t} s: {f}");
-                        }
-                        if s % every == 0 || s == n {
-                            rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
-                        }
-                        stepped.then_some(o.solve)
-                    }
-                    (e, _) => Some(e.cnn_mut().step(dt_s, &model.options)),
-                };
-                if let Some(rep) = &rep {
-                    check_residual(rep, t)?;
-                    stats.add(rep);
-                }
-                check_state(engine.cnn(), t)?;
-                peak.see(engine.cnn(), t);
-                progress.inc()?;
-                if s % every == 0 || s == n {
-                    rec.record(&model, engine.cnn(), t, first_fraction(&model, t));
-                }
-                if s % vtk_every == 0 || s == n {
-                    frame(engine.cnn(), t, &mut frames)?;
-                }
-            }
-            if let Some(m) = &mesh {
-                out.write(
-                    "result.vtu",
-                    m.render(engine.cnn(), Some(n as f64 * dt_s), true)
-                        .as_bytes(),
-                )?;
-                files.push("result.vtu".into());
-                if sc.vtk_frames {
-                    out.write("result.pvd", pvd(&frames).as_bytes())?;
-                    files.push("result.pvd".into());
-                    files.extend(frames.iter().map(|f| f.1.clone()));
-                }
-            }
-            if stats.saturated > 0 {
-                warn_saturated(engine.cnn(), stats.saturated, "the run");
-            }
-            if stats.unconverged > 0 {
-                eprintln!(
-                    "warning: {} of {} steps stopped short of the tolerance {:.1e} (worst relative residual {:.3e})",
-                    stats.unconverged, n, sc.tolerance, stats.max_residual
-                );
-            }
-            solve_json = json!({
-                "kind": "dynamic",
-                "steps": n,
-                "dt": dt_s,
-                "duration": n as f64 * dt_s,
-                "output_every": every as f64 * dt_s,
-                "vtk_every": vtk_every as f64 * dt_s,
-                "iterations": stats.iterations,
-                "relative_residual": stats.last_residual,
-                "max_relative_residual": stats.max_residual,
-                "unconverged_steps": stats.unconverged,
-                "saturated": stats.saturated,
-                "tolerance": sc.tolerance,
-                "method": method_name(sc),
-                "wall_time_s": started.elapsed().as_secs_f64(),
-            });
-            let metrics = match &engine {
-                Engine::Scene(scene) => Some(scene.metrics()),
-                Engine::TwoRate(scene) => Some(scene.renderer().metrics()),
-                Engine::Plain(_) => None,
-            };
-            if let (Some(m), Some(t)) = (metrics, &sc.tool) {
-                tool_json = Some(json!({
-                    "radius": t.item.radius_m,
-                    "device": t.item.device,
-                    "peak_force_n": m.peak_force_n,
-                    "peak_raw_force_n": m.peak_raw_force_n,
-                    "contact_time_s": m.contact_time_s,
-                    "contacts_started": m.contacts_started,
-                    "max_indentation_m": m.max_indentation_m,
-                    "time_above_safe_s": m.time_above_safe_s,
-                    "safe_force_n": m.safe_force_n,
-                    "fault_ticks": m.fault_ticks,
-                    "loops": if sc.physics_period_steps.is_some() { "two" } else { "single-rate" },
-                    "physics_period": sc.physics_period_steps.map(|m| f64::from(m) * dt_s),
-                }));
-            }
-            engine
-        }
+        } => run.dynamic(&mut model, progress, dt_s, duration_s, output_every_s)?,
     };
-    let cnn = engine.cnn();
-
-    out.write("probes.csv", rec.probes_csv.as_str().as_bytes())?;
-    files.push("probes.csv".into());
-    if let Some(r) = &rec.reaction_csv {
-        out.write("reaction.csv", r.as_str().as_bytes())?;
-        files.push("reaction.csv".into());
-    }
-    if let Some(r) = &rec.tool_csv {
-        out.write("tool.csv", r.as_str().as_bytes())?;
-        files.push("tool.csv".into());
-    }
-    if opts.plots {
-        files.extend(rec.plots(out, &model, sc)?);
-    }
-    let mut files_sorted = vec!["summary.json".to_string()];
-    files_sorted.extend(files);
-
-    let probes: Vec<Value> = model
-        .probes
-        .iter()
-        .map(|p| {
-            json!({
-                "name": p.name,
-                "at": p.at,
-                "node": p.node_m,
-                "node_index": cnn.ijk(p.node),
-                "u": cnn.displacement(p.node),
-            })
-        })
-        .collect();
-    let m = &sc.material;
-    let mut summary = json!({
-        "scenario": sc.source.file.display().to_string(),
-        "hapticell_version": env!("CARGO_PKG_VERSION"),
-        "nodes": cnn.cell_count(),
-        "cells": cnn.grid().active_cube_count(),
-        "spacing": cnn.grid().spacing_m(),
-        "templates": sc.templates.name(),
-        "material": {
-            "lambda": m.lambda_pa, "mu": m.mu_pa, "young": m.young(), "poisson": m.poisson(),
-            "density": m.density_kg_m3, "viscosity": m.viscosity_pa_s,
-        },
-        "materials": cnn.grid().materials().len(),
-        "solve": solve_json,
-        "probes": probes,
-        "max_displacement": peak.u_m,
-        "max_displacement_at": peak.json(cnn),
-        "final_max_displacement": cnn.max_displacement_m(),
-        "fixed_nodes": model.fixed_nodes.len(),
-        "driven_nodes": model.driven.len(),
-        "files": files_sorted,
-    });
-    if !model.drives.is_empty() {
-        summary["reaction"] = json!(model.drive_reaction(cnn));
-    }
-    if let Some(t) = tool_json {
-        summary["tool"] = t;
-    }
+    run.write_series(&model, opts)?;
+    let summary = run.summary(&model, &solved);
     Ok(RunResult {
         summary,
-        probes: rec.series,
-        applied: rec.applied,
-        reaction: rec.reaction,
-        tool: rec.tool,
+        probes: run.rec.series,
+        applied: run.rec.applied,
+        reaction: run.rec.reaction,
+        tool: run.rec.tool,
         runs: Vec::new(),
-        failure,
+        failure: solved.failure,
     })
+}
+
+/// What a run keeps while it solves: where it writes, what it records.
+struct Run<'a> {
+    sc: &'a Scenario,
+    out: &'a OutDir,
+    started: Instant,
+    mesh: Option<VtkMesh>,
+    rec: Recorder,
+    files: Vec<String>,
+    peak: Peak,
+}
+
+/// What a solve leaves for the summary.
+struct Solved {
+    engine: Engine,
+    solve_json: Value,
+    tool_json: Option<Value>,
+    failure: Option<String>,
+}
+
+/// The times of a dynamic run, in steps.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
+    dt_s: f64,
+    steps: u64,
+    output_every: u64,
+    vtk_every: u64,
+}
+
+impl Run<'_> {
+    /// One static solve.
+    fn solve_static(&mut self, model: &mut Model, progress: &mut Progress) -> Result<Solved> {
+        let sc = self.sc;
+        model.apply(None);
+        let rep = model.cnn.solve_static(&model.options);
+        check_state(&model.cnn, 0.0)?;
+        check_residual(&rep, 0.0)?;
+        progress.inc()?;
+        self.peak.see(&model.cnn, 0.0);
+        let failure = (!rep.converged).then(|| static_failure(model, sc, &rep));
+        if rep.saturated > 0 {
+            warn_saturated(&model.cnn, rep.saturated as u64, "the solve");
+        }
+        self.rec.record(model, &model.cnn, 0.0, 1.0);
+        if let Some(m) = &self.mesh {
+            self.out
+                .write("result.vtu", m.render(&model.cnn, None, true).as_bytes())?;
+            self.files.push("result.vtu".into());
+        }
+        let solve_json = json!({
+            "kind": "static",
+            "iterations": rep.iterations,
+            "relative_residual": rep.relative_residual,
+            "converged": rep.converged,
+            "saturated": rep.saturated,
+            "tolerance": sc.tolerance,
+            "method": method_name(sc),
+            "wall_time_s": self.started.elapsed().as_secs_f64(),
+        });
+        Ok(Solved {
+            engine: Engine::Plain(Box::new(model.cnn.clone())),
+            solve_json,
+            tool_json: None,
+            failure,
+        })
+    }
+
+    /// The time steps of a dynamic run, then its last frame and warnings.
+    fn dynamic(
+        &mut self,
+        model: &mut Model,
+        progress: &mut Progress,
+        dt_s: f64,
+        duration_s: f64,
+        output_every_s: f64,
+    ) -> Result<Solved> {
+        let sc = self.sc;
+        let mut engine = engine(sc, model)?;
+        let steps = self::steps(dt_s, duration_s);
+        let output_every = ((output_every_s / dt_s).round() as u64).max(1);
+        // VTK frames: every `vtk_every`, or at the output times but at
+        // most about 50 of them (an ASCII frame of a large model is
+        // megabytes).
+        let vtk_every = match sc.vtk_every_s {
+            Some(v) => ((v / dt_s).round() as u64).max(1),
+            None => output_every.max(steps.div_ceil(50)),
+        };
+        let when = Schedule {
+            dt_s,
+            steps,
+            output_every,
+            vtk_every,
+        };
+        let mut frames: Vec<(f64, String)> = Vec::new();
+        self.rec
+            .record(model, engine.cnn(), 0.0, first_fraction(model, 0.0));
+        if let Some(t) = &sc.tool {
+            self.rec
+                .tool_row(0.0, t.item.position_at(0.0), [0.0; 3], false);
+        }
+        self.frame(engine.cnn(), 0.0, &mut frames)?;
+        let mut stats = StepStats::default();
+        for s in 1..=steps {
+            self.step(model, &mut engine, &mut stats, s, &when)?;
+            progress.inc()?;
+            if s.is_multiple_of(when.vtk_every) || s == steps {
+                self.frame(engine.cnn(), s as f64 * dt_s, &mut frames)?;
+            }
+        }
+        self.write_result(engine.cnn(), steps as f64 * dt_s, &frames)?;
+        if stats.saturated > 0 {
+            warn_saturated(engine.cnn(), stats.saturated, "the run");
+        }
+        if stats.unconverged > 0 {
+            eprintln!(
+                "warning: {} of {} steps stopped short of the tolerance {:.1e} (worst relative residual {:.3e})",
+                stats.unconverged, steps, sc.tolerance, stats.max_residual
+            );
+        }
+        let solve_json = json!({
+            "kind": "dynamic",
+            "steps": steps,
+            "dt": dt_s,
+            "duration": steps as f64 * dt_s,
+            "output_every": output_every as f64 * dt_s,
+            "vtk_every": vtk_every as f64 * dt_s,
+            "iterations": stats.iterations,
+            "relative_residual": stats.last_residual,
+            "max_relative_residual": stats.max_residual,
+            "unconverged_steps": stats.unconverged,
+            "saturated": stats.saturated,
+            "tolerance": sc.tolerance,
+            "method": method_name(sc),
+            "wall_time_s": self.started.elapsed().as_secs_f64(),
+        });
+        let tool_json = tool_json(sc, &engine, dt_s);
+        Ok(Solved {
+            engine,
+            solve_json,
+            tool_json,
+            failure: None,
+        })
+    }
+
+    /// Time step `s` (from 1): the scenario's loads and drives at its
+    /// time, the step (through the tool's scene where there is one), the
+    /// checks, and the recorded rows.
+    fn step(
+        &mut self,
+        model: &mut Model,
+        engine: &mut Engine,
+        stats: &mut StepStats,
+        s: u64,
+        when: &Schedule,
+    ) -> Result<()> {
+        let (dt_s, t) = (when.dt_s, s as f64 * when.dt_s);
+        let output = s.is_multiple_of(when.output_every) || s == when.steps;
+        model.apply_on(engine.cnn_mut(), Some(t));
+        let rep = match (&mut *engine, &self.sc.tool) {
+            (Engine::Scene(scene), Some(tool)) => {
+                let o = scene.tick(tool.item.position_at(t), dt_s);
+                if let Some(f) = o.fault {
+                    bail!("the haptic scene reported a fault at t = {t} s: {f}");
+                }
+                if output {
+                    self.rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
+                }
+                Some(o.solve)
+            }
+            (Engine::TwoRate(scene), Some(tool)) => {
+                let stepped = (s - 1).is_multiple_of(u64::from(scene.period_ticks()));
+                let o = scene.tick(tool.item.position_at(t), dt_s);
+                if let Some(f) = o.fault {
+                    bail!("the haptic scene reported a fault at t = {t} s: {f}");
+                }
+                if output {
+                    self.rec.tool_row(t, o.tool_center_m, o.force_n, o.contact);
+                }
+                stepped.then_some(o.solve)
+            }
+            (e, _) => Some(e.cnn_mut().step(dt_s, &model.options)),
+        };
+        if let Some(rep) = &rep {
+            check_residual(rep, t)?;
+            stats.add(rep);
+        }
+        check_state(engine.cnn(), t)?;
+        self.peak.see(engine.cnn(), t);
+        if output {
+            self.rec
+                .record(model, engine.cnn(), t, first_fraction(model, t));
+        }
+        Ok(())
+    }
+
+    /// A VTK frame at `t` (s), if the run writes frames.
+    fn frame(&self, cnn: &Cnn<f64>, t: f64, frames: &mut Vec<(f64, String)>) -> Result<()> {
+        if let Some(m) = self.mesh.as_ref().filter(|_| self.sc.vtk_frames) {
+            let name = format!("frames/frame_{:06}.vtu", frames.len());
+            self.out
+                .write(&name, m.render(cnn, Some(t), false).as_bytes())?;
+            frames.push((t, name));
+        }
+        Ok(())
+    }
+
+    /// The last state as result.vtu, and the frames' index (result.pvd).
+    fn write_result(&mut self, cnn: &Cnn<f64>, t: f64, frames: &[(f64, String)]) -> Result<()> {
+        if let Some(m) = &self.mesh {
+            self.out
+                .write("result.vtu", m.render(cnn, Some(t), true).as_bytes())?;
+            self.files.push("result.vtu".into());
+            if self.sc.vtk_frames {
+                self.out.write("result.pvd", pvd(frames).as_bytes())?;
+                self.files.push("result.pvd".into());
+                self.files.extend(frames.iter().map(|f| f.1.clone()));
+            }
+        }
+        Ok(())
+    }
+
+    /// The recorded series (probes, reaction, tool) and the plots.
+    fn write_series(&mut self, model: &Model, opts: &Outputs) -> Result<()> {
+        let (out, rec) = (self.out, &self.rec);
+        out.write("probes.csv", rec.probes_csv.as_str().as_bytes())?;
+        self.files.push("probes.csv".into());
+        if let Some(r) = &rec.reaction_csv {
+            out.write("reaction.csv", r.as_str().as_bytes())?;
+            self.files.push("reaction.csv".into());
+        }
+        if let Some(r) = &rec.tool_csv {
+            out.write("tool.csv", r.as_str().as_bytes())?;
+            self.files.push("tool.csv".into());
+        }
+        if opts.plots {
+            let plots = rec.plots(out, model, self.sc)?;
+            self.files.extend(plots);
+        }
+        Ok(())
+    }
+
+    /// summary.json's content.
+    fn summary(&self, model: &Model, solved: &Solved) -> Value {
+        let sc = self.sc;
+        let cnn = solved.engine.cnn();
+        let mut files_sorted = vec!["summary.json".to_string()];
+        files_sorted.extend(self.files.iter().cloned());
+        let probes: Vec<Value> = model
+            .probes
+            .iter()
+            .map(|p| {
+                json!({
+                    "name": p.name,
+                    "at": p.at,
+                    "node": p.node_m,
+                    "node_index": cnn.ijk(p.node),
+                    "u": cnn.displacement(p.node),
+                })
+            })
+            .collect();
+        let m = &sc.material;
+        let mut summary = json!({
+            "scenario": sc.source.file.display().to_string(),
+            "hapticell_version": env!("CARGO_PKG_VERSION"),
+            "nodes": cnn.cell_count(),
+            "cells": cnn.grid().active_cube_count(),
+            "spacing": cnn.grid().spacing_m(),
+            "templates": sc.templates.name(),
+            "material": {
+                "lambda": m.lambda_pa, "mu": m.mu_pa, "young": m.young(), "poisson": m.poisson(),
+                "density": m.density_kg_m3, "viscosity": m.viscosity_pa_s,
+            },
+            "materials": cnn.grid().materials().len(),
+            "solve": solved.solve_json,
+            "probes": probes,
+            "max_displacement": self.peak.u_m,
+            "max_displacement_at": self.peak.json(cnn),
+            "final_max_displacement": cnn.max_displacement_m(),
+            "fixed_nodes": model.fixed_nodes.len(),
+            "driven_nodes": model.driven.len(),
+            "files": files_sorted,
+        });
+        if !model.drives.is_empty() {
+            summary["reaction"] = json!(model.drive_reaction(cnn));
+        }
+        if let Some(t) = &solved.tool_json {
+            summary["tool"] = t.clone();
+        }
+        summary
+    }
+}
+
+/// The engine of a dynamic run: the plain network, the tool's haptic
+/// scene, or the two loops in simulated time.
+fn engine(sc: &Scenario, model: &Model) -> Result<Engine> {
+    let Some(t) = &sc.tool else {
+        return Ok(Engine::Plain(Box::new(model.cnn.clone())));
+    };
+    let tool = &t.item;
+    let mut cfg = SceneConfig::new(tool.radius_m);
+    cfg.device = DeviceSpec::preset(&tool.device).expect("the device name was checked at load");
+    cfg.solve = model.options;
+    if sc.physics_period_steps.is_some() {
+        cfg.solve.method = sc.physics_method;
+    }
+    let scene = HapticScene::new(model.cnn.clone(), cfg).map_err(|e| {
+        sc.source
+            .error(&t.key, format!("cannot set up the tool: {e}"))
+    })?;
+    Ok(match sc.physics_period_steps {
+        None => Engine::Scene(Box::new(scene)),
+        Some(m) => Engine::TwoRate(Box::new(TwoRateScene::new(scene, m))),
+    })
+}
+
+/// The summary's `tool` object: the session metrics of the tool's force.
+fn tool_json(sc: &Scenario, engine: &Engine, dt_s: f64) -> Option<Value> {
+    let metrics = match engine {
+        Engine::Scene(scene) => Some(scene.metrics()),
+        Engine::TwoRate(scene) => Some(scene.renderer().metrics()),
+        Engine::Plain(_) => None,
+    };
+    let (m, t) = (metrics?, sc.tool.as_ref()?);
+    Some(json!({
+        "radius": t.item.radius_m,
+        "device": t.item.device,
+        "peak_force_n": m.peak_force_n,
+        "peak_raw_force_n": m.peak_raw_force_n,
+        "contact_time_s": m.contact_time_s,
+        "contacts_started": m.contacts_started,
+        "max_indentation_m": m.max_indentation_m,
+        "time_above_safe_s": m.time_above_safe_s,
+        "safe_force_n": m.safe_force_n,
+        "fault_ticks": m.fault_ticks,
+        "loops": if sc.physics_period_steps.is_some() { "two" } else { "single-rate" },
+        "physics_period": sc.physics_period_steps.map(|m| f64::from(m) * dt_s),
+    }))
 }
 
 /// The network's output saturated (`|u| = s` on some component): the
@@ -1051,59 +1158,7 @@ fn sweep(
     out.write("sweep.csv", csv.as_str().as_bytes())?;
     let mut files = vec!["summary.json".to_string(), "sweep.csv".into()];
     if opts.plots {
-        for (pi, (name, _)) in results[0].1.probes.iter().enumerate() {
-            let vs_t: Vec<Series> = results
-                .iter()
-                .map(|(v, r)| {
-                    Series::line(
-                        format!("v = {v} m/s"),
-                        r.probes[pi].1.iter().map(|&(t, u)| (t, u[2])).collect(),
-                    )
-                })
-                .collect();
-            let title =
-                format!("probe {name}: uz under the same displacement at several velocities");
-            let f1 = format!("sweep_{name}.png");
-            line_plot(
-                &out.path(&f1),
-                &Labels {
-                    title: &title,
-                    x: "time (s)",
-                    y: "uz (m)",
-                },
-                &vs_t,
-            )?;
-            let mut vs_d: Vec<Series> = results
-                .iter()
-                .map(|(v, r)| {
-                    Series::line(
-                        format!("v = {v} m/s"),
-                        r.probes[pi]
-                            .1
-                            .iter()
-                            .zip(&r.applied)
-                            .map(|(&(_, u), &(_, f))| (f * full_m, u[2]))
-                            .collect(),
-                    )
-                })
-                .collect();
-            vs_d.push(Series::dashed(
-                "elastic (static)",
-                vec![(0.0, 0.0), (full_m, elastic_u[pi][2])],
-            ));
-            let title = format!("probe {name}: uz against the applied displacement");
-            let f2 = format!("sweep_{name}_vs_applied.png");
-            line_plot(
-                &out.path(&f2),
-                &Labels {
-                    title: &title,
-                    x: "applied displacement (m, along the first [[displacement]])",
-                    y: "uz (m)",
-                },
-                &vs_d,
-            )?;
-            files.extend([f1, f2]);
-        }
+        files.extend(sweep_plots(out, &results, &elastic_u, full_m)?);
     }
     let first = &results[0].1.summary;
     let elastic_probes: Vec<Value> = elastic
@@ -1152,6 +1207,70 @@ fn sweep(
         runs: results,
         failure: None,
     })
+}
+
+/// The sweep's plots per probe: uz against time and against the applied
+/// displacement (m) at each velocity, with the static elastic answer.
+fn sweep_plots(
+    out: &OutDir,
+    results: &[(f64, RunResult)],
+    elastic_u: &[[f64; 3]],
+    full_m: f64,
+) -> Result<Vec<String>> {
+    let mut files = Vec::new();
+    for (pi, (name, _)) in results[0].1.probes.iter().enumerate() {
+        let vs_t: Vec<Series> = results
+            .iter()
+            .map(|(v, r)| {
+                Series::line(
+                    format!("v = {v} m/s"),
+                    r.probes[pi].1.iter().map(|&(t, u)| (t, u[2])).collect(),
+                )
+            })
+            .collect();
+        let title = format!("probe {name}: uz under the same displacement at several velocities");
+        let f1 = format!("sweep_{name}.png");
+        line_plot(
+            &out.path(&f1),
+            &Labels {
+                title: &title,
+                x: "time (s)",
+                y: "uz (m)",
+            },
+            &vs_t,
+        )?;
+        let mut vs_d: Vec<Series> = results
+            .iter()
+            .map(|(v, r)| {
+                Series::line(
+                    format!("v = {v} m/s"),
+                    r.probes[pi]
+                        .1
+                        .iter()
+                        .zip(&r.applied)
+                        .map(|(&(_, u), &(_, f))| (f * full_m, u[2]))
+                        .collect(),
+                )
+            })
+            .collect();
+        vs_d.push(Series::dashed(
+            "elastic (static)",
+            vec![(0.0, 0.0), (full_m, elastic_u[pi][2])],
+        ));
+        let title = format!("probe {name}: uz against the applied displacement");
+        let f2 = format!("sweep_{name}_vs_applied.png");
+        line_plot(
+            &out.path(&f2),
+            &Labels {
+                title: &title,
+                x: "applied displacement (m, along the first [[displacement]])",
+                y: "uz (m)",
+            },
+            &vs_d,
+        )?;
+        files.extend([f1, f2]);
+    }
+    Ok(files)
 }
 
 /// A velocity as a folder name: `0.05` -> `0.05`, no exponent, no slash.
