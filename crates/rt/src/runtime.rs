@@ -45,6 +45,7 @@ use crate::record::{ForceCsv, RecordError, RecordHeader, RecordWriter};
 use crate::ring::{self, Consumer, Producer};
 use crate::safety::{
     EventKind, FLAG_DEVICE_OK, FLAG_RESET, FLAG_TIMING_FAULT, SafetyConfig, TickInput, TickLogic,
+    TickOutcome,
 };
 use crate::sim::Simulation;
 use crate::stats::{Histogram, Percentiles, StageHistograms, StagePercentiles};
@@ -326,6 +327,15 @@ struct HapticResult {
     t0_ns: u64,
     last_start_ns: u64,
     last_scheduled_ns: u64,
+    stats: LoopStats,
+    rt: RtReport,
+    device: Box<dyn Device>,
+    logic: TickLogic,
+}
+
+/// The haptic loop's account of its ticks: the histograms of the report,
+/// its counters, and the overrun watch that trips the watchdog.
+struct LoopStats {
     period: Histogram,
     compute: Histogram,
     compute_cpu: Histogram,
@@ -333,12 +343,88 @@ struct HapticResult {
     lateness: Histogram,
     overruns: Overruns,
     late_starts: u64,
+    /// Slots skipped after a stall.
     skipped: u64,
+    /// Messages the writer's ring refused.
     dropped: u64,
-    rt: RtReport,
-    device: Box<dyn Device>,
-    logic: TickLogic,
+    /// Largest force sent (N).
     max_force_n: f64,
+    /// Consecutive compute overruns.
+    consecutive: u32,
+    /// The next tick reports a timing fault to the safety stage.
+    pending_fault: bool,
+}
+
+/// When one tick ran (ns on `CLOCK_MONOTONIC`, and its thread's CPU time).
+#[derive(Debug, Clone, Copy)]
+struct TickTimes {
+    scheduled_ns: u64,
+    start_ns: u64,
+    end_ns: u64,
+    cpu_ns: u64,
+    /// The previous tick's start (`None` on the first tick).
+    prev_start_ns: Option<u64>,
+}
+
+impl LoopStats {
+    fn new() -> Self {
+        Self {
+            period: Histogram::new(),
+            compute: Histogram::new(),
+            compute_cpu: Histogram::new(),
+            stages: StageHistograms::new(),
+            lateness: Histogram::new(),
+            overruns: Overruns::default(),
+            late_starts: 0,
+            skipped: 0,
+            dropped: 0,
+            max_force_n: 0.0,
+            consecutive: 0,
+            pending_fault: false,
+        }
+    }
+
+    /// Records a tick's times against its period (ns): its compute time,
+    /// lateness and period, and whether it overran its deadline; a run of
+    /// `overrun_limit` compute overruns sets the timing fault for the next
+    /// tick.
+    fn account(&mut self, t: &TickTimes, period_ns: u64, overrun_limit: u32) {
+        let compute_ns = t.end_ns - t.start_ns;
+        self.compute.record(compute_ns);
+        self.compute_cpu.record(t.cpu_ns);
+        let late = t.start_ns - t.scheduled_ns;
+        self.lateness.record(late);
+        if late > period_ns / 10 {
+            self.late_starts += 1;
+        }
+        if let Some(prev) = t.prev_start_ns {
+            self.period.record(t.start_ns - prev);
+        }
+        if t.end_ns <= t.scheduled_ns + period_ns {
+            self.consecutive = 0;
+            return;
+        }
+        self.overruns.total += 1;
+        if t.cpu_ns > period_ns {
+            self.overruns.compute += 1;
+            self.consecutive += 1;
+            if self.consecutive == overrun_limit {
+                self.pending_fault = true;
+            }
+        } else {
+            self.overruns.scheduler += 1;
+            self.consecutive = 0;
+        }
+    }
+}
+
+/// The ends of the haptic tick: the device, the writer's ring, and the
+/// snapshots for viewers.
+struct TickIo {
+    device: Box<dyn Device>,
+    tx: Producer<Msg>,
+    tool_w: Writer<ToolSnapshot>,
+    field_w: Option<Writer<FieldSnapshot>>,
 }
 
 struct WriterResult {
@@ -447,7 +533,15 @@ pub fn start(
     let rate_hz = cfg.rate_hz;
     let haptic = std::thread::Builder::new()
         .name("hapticell-haptic".into())
-        .spawn(move || haptic_loop(logic, device, cfg, tx, tool_w, field_w, ctl))
+        .spawn(move || {
+            let io = TickIo {
+                device,
+                tx,
+                tool_w,
+                field_w,
+            };
+            haptic_loop(logic, io, cfg, ctl)
+        })
         .map_err(|e| RtError::Config(format!("cannot start the haptic thread: {e}")))?;
     Ok(Running {
         control,
@@ -528,15 +622,15 @@ impl Running {
             ticks: h.ticks,
             achieved_hz,
             elapsed_s,
-            period_us: h.period.summary_us(),
-            compute_us: h.compute.summary_us(),
-            compute_cpu_us: h.compute_cpu.summary_us(),
-            stages_us: (h.stages.count() > 0).then(|| h.stages.summary_us()),
-            start_lateness_us: h.lateness.summary_us(),
-            overruns: h.overruns.total,
-            overrun_causes: h.overruns,
-            late_starts: h.late_starts,
-            skipped_slots: h.skipped,
+            period_us: h.stats.period.summary_us(),
+            compute_us: h.stats.compute.summary_us(),
+            compute_cpu_us: h.stats.compute_cpu.summary_us(),
+            stages_us: (h.stats.stages.count() > 0).then(|| h.stats.stages.summary_us()),
+            start_lateness_us: h.stats.lateness.summary_us(),
+            overruns: h.stats.overruns.total,
+            overrun_causes: h.stats.overruns,
+            late_starts: h.stats.late_starts,
+            skipped_slots: h.stats.skipped,
             nodes: h.logic.sim().nodes(),
             simulation: h.logic.sim().name(),
             device: h.device.describe(),
@@ -552,45 +646,26 @@ impl Running {
                 reason_at_end,
             },
             realtime: h.rt,
-            records_dropped: h.dropped,
+            records_dropped: h.stats.dropped,
             recorded_ticks: w.recorded,
             safety: self.safety,
-            max_force_n: h.max_force_n,
+            max_force_n: h.stats.max_force_n,
             device_fault: h.device.fault().map(str::to_owned),
         };
         Ok((report, h.logic.into_sim()))
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn haptic_loop(
-    mut logic: TickLogic,
-    mut device: Box<dyn Device>,
-    cfg: RunConfig,
-    mut tx: Producer<Msg>,
-    mut tool_w: Writer<ToolSnapshot>,
-    mut field_w: Option<Writer<FieldSnapshot>>,
-    ctl: Control,
-) -> HapticResult {
+/// The haptic thread: on each period's deadline, wait, tick, account.
+fn haptic_loop(mut logic: TickLogic, mut io: TickIo, cfg: RunConfig, ctl: Control) -> HapticResult {
     let rt = clock::apply_rt_policy(&cfg.rt);
     let period_ns = (1e9 / cfg.rate_hz).round() as u64;
     let dt_s = 1.0 / cfg.rate_hz;
     let spin_ns = (cfg.spin_us.max(0.0) * 1e3) as u64;
-    let silent_ns = (cfg.safety.silent_timeout_s * 1e9) as u64;
     let max_ticks = cfg
         .duration_s
         .map_or(u64::MAX, |d| (d * cfg.rate_hz).round().max(1.0) as u64);
-    let late_ns = period_ns / 10;
-    let mut period = Histogram::new();
-    let mut compute = Histogram::new();
-    let mut compute_cpu = Histogram::new();
-    let mut stages = StageHistograms::new();
-    let mut lateness = Histogram::new();
-    let mut overruns = Overruns::default();
-    let (mut late_starts, mut skipped, mut dropped) = (0u64, 0u64, 0u64);
-    let mut consecutive = 0u32;
-    let mut pending_fault = false;
-    let mut max_force_n: f64 = 0.0;
+    let mut stats = LoopStats::new();
     // After a device fault the loop runs on until the watchdog has called
     // the device silent and ramped the force out, then ends.
     let fault_ticks =
@@ -604,138 +679,43 @@ fn haptic_loop(
     ctl.inner.t0_ns.store(t0, Ordering::Release);
     let mut slot: u64 = 0;
     let mut tick: u64 = 0;
-    let (mut prev_start, mut last_scheduled) = (0u64, t0);
+    let (mut prev_start, mut last_scheduled) = (None, t0);
     while tick < max_ticks
         && !ctl.inner.stop.load(Ordering::Relaxed)
         && fault_tick.is_none_or(|f| tick < f + fault_ticks)
     {
+        // Wait.
         let scheduled = t0 + slot * period_ns;
         let start = clock::wait_until_ns(scheduled, spin_ns);
         let cpu0 = clock::thread_cpu_ns();
-
-        // ---- the tick ----
+        // Tick.
         let tc = TickClock {
             tick,
             t_s: tick as f64 * dt_s,
             now_ns: start,
         };
-        let sample = device.read(&tc);
-        let mut flags = 0;
-        if sample.age_ns <= silent_ns {
-            flags |= FLAG_DEVICE_OK;
-        }
-        if pending_fault {
-            flags |= FLAG_TIMING_FAULT;
-            pending_fault = false;
-        }
-        if ctl.inner.reset.swap(false, Ordering::Relaxed) {
-            flags |= FLAG_RESET;
-            consecutive = 0;
-        }
-        let input = TickInput {
-            tick,
-            device: sample.input,
-            flags,
-        };
-        let out = logic.step(&input);
-        let stage_times = logic.sim().stage_times();
-        device.write(
-            &tc,
-            &DeviceOutput {
-                force_n: out.force_n,
-                status: out.status,
-            },
-        );
-        if fault_tick.is_none() && device.fault().is_some() {
+        let out = run_tick(&mut logic, &mut io, &mut stats, &ctl, &cfg, &tc);
+        if fault_tick.is_none() && io.device.fault().is_some() {
             fault_tick = Some(tick);
         }
-        let fmag =
-            (out.force_n[0].powi(2) + out.force_n[1].powi(2) + out.force_n[2].powi(2)).sqrt();
-        max_force_n = max_force_n.max(fmag);
-        if tx
-            .push(Msg::Tick {
-                input,
-                tool_m: out.tool_m,
-                force_n: out.force_n,
-                contact: out.contact,
-            })
-            .is_err()
-        {
-            dropped += 1;
-        }
-        if out.events != 0 {
-            for k in EventKind::ALL {
-                if out.events & k.bit() != 0 {
-                    let e = Event {
-                        tick,
-                        t_s: tc.t_s,
-                        kind: k,
-                    };
-                    if tx.push(Msg::Event(e)).is_err() {
-                        dropped += 1;
-                    }
-                }
-            }
-        }
-        if let Some(fw) = field_w.as_mut()
-            && tick.is_multiple_of(u64::from(cfg.field_every))
-        {
-            let f = fw.write();
-            f.tick = tick;
-            logic.sim().write_field(&mut f.displacement_m);
-            fw.publish();
-        }
+        let stage_times = logic.sim().stage_times();
         let end = clock::mono_ns();
         let cpu_ns = clock::thread_cpu_ns().saturating_sub(cpu0);
-        let compute_ns = end - start;
-        {
-            let s = tool_w.write();
-            *s = ToolSnapshot {
-                ticks: tick + 1,
-                t_s: tc.t_s,
-                tool_m: out.tool_m,
-                force_n: out.force_n,
-                contact: out.contact,
-                gain: out.gain,
-                status: out.status,
-                compute_us: compute_ns as f64 / 1e3,
-                overruns: overruns.total,
-            };
-            tool_w.publish();
-        }
-        // ---- end of the tick ----
-
-        compute.record(compute_ns);
-        compute_cpu.record(cpu_ns);
+        publish_tool(&mut io.tool_w, &tc, &out, end - start, stats.overruns.total);
+        // Account.
         if let Some(t) = stage_times {
-            stages.record(&t);
+            stats.stages.record(&t);
         }
-        let late = start - scheduled;
-        lateness.record(late);
-        if late > late_ns {
-            late_starts += 1;
-        }
-        if tick > 0 {
-            period.record(start - prev_start);
-        }
-        prev_start = start;
+        let times = TickTimes {
+            scheduled_ns: scheduled,
+            start_ns: start,
+            end_ns: end,
+            cpu_ns,
+            prev_start_ns: prev_start,
+        };
+        stats.account(&times, period_ns, cfg.safety.overrun_limit);
+        prev_start = Some(start);
         last_scheduled = scheduled;
-        let deadline = scheduled + period_ns;
-        if end > deadline {
-            overruns.total += 1;
-            if cpu_ns > period_ns {
-                overruns.compute += 1;
-                consecutive += 1;
-                if consecutive == cfg.safety.overrun_limit {
-                    pending_fault = true;
-                }
-            } else {
-                overruns.scheduler += 1;
-                consecutive = 0;
-            }
-        } else {
-            consecutive = 0;
-        }
         tick += 1;
         ctl.inner.ticks.store(tick, Ordering::Relaxed);
         if tick == cfg.warmup_ticks
@@ -749,7 +729,7 @@ fn haptic_loop(
         if behind > cfg.resync_periods {
             // The machine stalled: skip the missed slots rather than burst.
             slot += behind;
-            skipped += behind;
+            stats.skipped += behind;
         }
     }
     if let Some(h) = cfg.thread_hook {
@@ -761,22 +741,107 @@ fn haptic_loop(
     HapticResult {
         ticks: tick,
         t0_ns: t0,
-        last_start_ns: prev_start,
+        last_start_ns: prev_start.unwrap_or(0),
         last_scheduled_ns: last_scheduled,
-        period,
-        compute,
-        compute_cpu,
-        stages,
-        lateness,
-        overruns,
-        late_starts,
-        skipped,
-        dropped,
+        stats,
         rt,
-        device,
+        device: io.device,
         logic,
-        max_force_n,
     }
+}
+
+/// One tick: read the device, the simulation and the safety stage, write
+/// the device, then hand the tick and its events to the writer and the
+/// field to viewers. Allocates nothing.
+fn run_tick(
+    logic: &mut TickLogic,
+    io: &mut TickIo,
+    stats: &mut LoopStats,
+    ctl: &Control,
+    cfg: &RunConfig,
+    tc: &TickClock,
+) -> TickOutcome {
+    let silent_ns = (cfg.safety.silent_timeout_s * 1e9) as u64;
+    let sample = io.device.read(tc);
+    let mut flags = 0;
+    if sample.age_ns <= silent_ns {
+        flags |= FLAG_DEVICE_OK;
+    }
+    if stats.pending_fault {
+        flags |= FLAG_TIMING_FAULT;
+        stats.pending_fault = false;
+    }
+    if ctl.inner.reset.swap(false, Ordering::Relaxed) {
+        flags |= FLAG_RESET;
+        stats.consecutive = 0;
+    }
+    let input = TickInput {
+        tick: tc.tick,
+        device: sample.input,
+        flags,
+    };
+    let out = logic.step(&input);
+    io.device.write(
+        tc,
+        &DeviceOutput {
+            force_n: out.force_n,
+            status: out.status,
+        },
+    );
+    let fmag = (out.force_n[0].powi(2) + out.force_n[1].powi(2) + out.force_n[2].powi(2)).sqrt();
+    stats.max_force_n = stats.max_force_n.max(fmag);
+    let tick_msg = Msg::Tick {
+        input,
+        tool_m: out.tool_m,
+        force_n: out.force_n,
+        contact: out.contact,
+    };
+    if io.tx.push(tick_msg).is_err() {
+        stats.dropped += 1;
+    }
+    for k in EventKind::ALL {
+        if out.events & k.bit() != 0 {
+            let e = Event {
+                tick: tc.tick,
+                t_s: tc.t_s,
+                kind: k,
+            };
+            if io.tx.push(Msg::Event(e)).is_err() {
+                stats.dropped += 1;
+            }
+        }
+    }
+    if let Some(fw) = io.field_w.as_mut()
+        && tc.tick.is_multiple_of(u64::from(cfg.field_every))
+    {
+        let f = fw.write();
+        f.tick = tc.tick;
+        logic.sim().write_field(&mut f.displacement_m);
+        fw.publish();
+    }
+    out
+}
+
+/// The tool snapshot of the tick just run, for viewers.
+fn publish_tool(
+    tool_w: &mut Writer<ToolSnapshot>,
+    tc: &TickClock,
+    out: &TickOutcome,
+    compute_ns: u64,
+    overruns: u64,
+) {
+    *tool_w.write() = ToolSnapshot {
+        ticks: tc.tick + 1,
+        t_s: tc.t_s,
+        tool_m: out.tool_m,
+        force_n: out.force_n,
+        contact: out.contact,
+        gain: out.gain,
+        status: out.status,
+        compute_us: compute_ns as f64 / 1e3,
+        overruns,
+    };
+    tool_w.publish();
 }
 
 fn writer_loop(

@@ -451,39 +451,14 @@ struct PhysicsLoop<T: Real> {
 
 fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
     let mut hist = Histogram::new();
-    let mut steps = 0u64;
-    let mut unconverged = 0u64;
-    let mut late = 0u64;
-    let mut epoch = 0u64;
+    let (mut steps, mut unconverged, mut late, mut epoch) = (0u64, 0u64, 0u64, 0u64);
     let started = Instant::now();
-    let mut period_s = p.config.period_s;
-    let mut pstats = PeriodStats {
-        start: period_s,
-        end: period_s,
-        max: period_s,
-        changes: 0,
-    };
-    let mut recent = [0.0f64; 16];
+    let mut period = AdaptivePeriod::new(p.config.period_s);
     let mut next_start: Option<Instant> = None;
     let mut out = TickOutput::default();
     while !p.shared.stop.load(Ordering::Acquire) {
-        let want = p.shared.reset_epoch.load(Ordering::Acquire);
-        if want != epoch {
-            epoch = want;
-            p.physics.reset();
-            let cnn = p.physics.scene_mut().cnn_mut();
-            cnn.clear_forces();
-            for &(n, f) in &p.rest_loads {
-                cnn.set_force(n, f);
-            }
+        if apply_requests(&mut p, &mut epoch) {
             next_start = None;
-        }
-        let mut changed = false;
-        while let Ok((id, m)) = p.materials.try_recv() {
-            changed |= p.physics.scene_mut().cnn_mut().set_material(id, m).is_ok();
-        }
-        if changed {
-            prepare(p.physics.scene_mut(), &p.config);
         }
         let c = *p.tool.read();
         if p.shared.paused.load(Ordering::Acquire) {
@@ -508,7 +483,7 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
             }
         }
         let t0 = Instant::now();
-        let dt = period_s;
+        let dt = period.period_s;
         if let Some(pool) = &p.pool {
             pool.wake();
         }
@@ -528,22 +503,10 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         let end = Instant::now();
         let took = (end - t0).as_secs_f64();
         hist.record((end - t0).as_nanos() as u64);
-        // The period for the next step (module docs, "Time").
-        if took > period_s {
+        if took > dt {
             late += 1;
         }
-        recent[steps as usize % recent.len()] = took;
-        let longest = recent.iter().copied().fold(0.0, f64::max);
-        let target = (PERIOD_MARGIN * longest).clamp(p.config.period_s, p.config.max_period_s);
-        let next = if took > period_s || (target - period_s).abs() > 0.2 * period_s {
-            target.max(took.min(p.config.max_period_s))
-        } else {
-            period_s
-        };
-        if next != period_s {
-            period_s = next;
-            pstats.changes += 1;
-            pstats.max = pstats.max.max(period_s);
+        if period.after_step(took, &p.config) {
             p.physics.scene_mut().cnn_mut().restart_history();
         }
         // This step's period ends at t0 + dt (the wait above put t0 at or
@@ -567,9 +530,84 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         unconverged_steps: unconverged,
         late_steps: late,
         period_s: PeriodStats {
-            end: period_s,
-            ..pstats
+            end: period.period_s,
+            ..period.stats
         },
         threads: p.threads,
+    }
+}
+
+/// The haptic side's requests, before a step: a reset (the network back
+/// to rest with its loads; returns `true`) and new materials.
+fn apply_requests<T: Real>(p: &mut PhysicsLoop<T>, epoch: &mut u64) -> bool {
+    let want = p.shared.reset_epoch.load(Ordering::Acquire);
+    let reset = want != *epoch;
+    if reset {
+        *epoch = want;
+        p.physics.reset();
+        let cnn = p.physics.scene_mut().cnn_mut();
+        cnn.clear_forces();
+        for &(n, f) in &p.rest_loads {
+            cnn.set_force(n, f);
+        }
+    }
+    let mut changed = false;
+    while let Ok((id, m)) = p.materials.try_recv() {
+        changed |= p.physics.scene_mut().cnn_mut().set_material(id, m).is_ok();
+    }
+    if changed {
+        prepare(p.physics.scene_mut(), &p.config);
+    }
+    reset
+}
+
+/// The physics' period and its record (module docs, "Time").
+struct AdaptivePeriod {
+    /// The period of the next step (s).
+    period_s: f64,
+    stats: PeriodStats,
+    /// The last steps' wall times (s), a ring.
+    recent: [f64; 16],
+    steps: usize,
+}
+
+impl AdaptivePeriod {
+    fn new(period_s: f64) -> Self {
+        Self {
+            period_s,
+            stats: PeriodStats {
+                start: period_s,
+                end: period_s,
+                max: period_s,
+                changes: 0,
+            },
+            recent: [0.0; 16],
+            steps: 0,
+        }
+    }
+
+    /// Takes a step's wall time `took` (s) and sets the next period:
+    /// [`PERIOD_MARGIN`] times the longest recent step, within the
+    /// configured range, changed when the step ran late or the target
+    /// moved by a fifth. Returns whether it changed.
+    fn after_step(&mut self, took: f64, config: &TwoLoopConfig) -> bool {
+        self.steps += 1;
+        let n = self.recent.len();
+        self.recent[self.steps % n] = took;
+        let longest = self.recent.iter().copied().fold(0.0, f64::max);
+        let period_s = self.period_s;
+        let target = (PERIOD_MARGIN * longest).clamp(config.period_s, config.max_period_s);
+        let next = if took > period_s || (target - period_s).abs() > 0.2 * period_s {
+            target.max(took.min(config.max_period_s))
+        } else {
+            period_s
+        };
+        if next == period_s {
+            return false;
+        }
+        self.period_s = next;
+        self.stats.changes += 1;
+        self.stats.max = self.stats.max.max(next);
+        true
     }
 }
