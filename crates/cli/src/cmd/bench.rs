@@ -29,6 +29,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use hapticell_core::exec::{ExecHandle, Executor, Serial};
+use hapticell_core::haptics::timing::Stage;
 use hapticell_core::haptics::{HapticScene, SceneConfig};
 use hapticell_core::kernel::fast::Level;
 use hapticell_core::kernel::{self, Sweep};
@@ -191,66 +192,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.memory_child {
         return memory_child(args.memory_nodes.unwrap_or(1_000_000));
     }
-    let q = args.quick;
-    let repeats = args.repeats.unwrap_or(if q { 3 } else { 15 });
-    if !(1..=1000).contains(&repeats) {
-        bail!("--repeats {repeats}: use 1 to 1000");
-    }
-    let ticks = args.ticks.unwrap_or(if q { 20 } else { 1000 });
-    if let Some(n) = args.residual_limit
-        && !(1..=1_000_000).contains(&n)
-    {
-        bail!("--residual-limit {n}: use 1 to 1000000");
-    }
-    if !(1..=1_000_000).contains(&ticks) {
-        bail!("--ticks {ticks}: use 1 to 1000000");
-    }
-    let least = hapticell_core::haptics::MIN_TICK_ITERATIONS.0;
-    if let Some(n) = args.iterations
-        && !(least..=100_000).contains(&n)
-    {
-        bail!(
-            "--iterations {n}: use {least} to 100000 (a dynamic haptic tick needs at least {least} CG iterations)"
-        );
-    }
-    if !(1..=64).contains(&args.threads) {
-        bail!("--threads {}: use 1 to 64", args.threads);
-    }
-    let scaling_max = args
-        .scaling_max
-        .unwrap_or(if q { 3_000 } else { 1_000_000 });
-    if !(1_000..=20_000_000).contains(&scaling_max) {
-        bail!("--scaling-max {scaling_max}: use 1000 to 20000000 nodes");
-    }
-    let memory_nodes = args
-        .memory_nodes
-        .unwrap_or(if q { 10_000 } else { 1_000_000 });
-    if !(1_000..=20_000_000).contains(&memory_nodes) {
-        bail!("--memory-nodes {memory_nodes}: use 1000 to 20000000");
-    }
-    if let Some(p) = &args.plot
-        && p.extension().and_then(|e| e.to_str()) != Some("png")
-    {
-        bail!("--plot {}: the file name must end in .png", p.display());
-    }
-    let scenario = match &args.scenario {
-        Some(p) => {
-            if !p.exists() {
-                bail!("--scenario {}: file not found", p.display());
-            }
-            Some(p.clone())
-        }
-        None if !q => {
-            let p = PathBuf::from(DEFAULT_SCENARIO);
-            p.exists().then_some(p)
-        }
-        None => None,
-    };
-    let cases: Vec<Case> = if args.only.is_empty() {
-        vec![Case::Sweep, Case::Liver, Case::Scaling, Case::Memory]
-    } else {
-        args.only.clone()
-    };
+    let Settings {
+        quick: q,
+        repeats,
+        ticks,
+        scaling_max,
+        memory_nodes,
+        scenario,
+        cases,
+    } = settings(&args)?;
     let has = |c: Case| cases.contains(&c);
 
     let mut out = serde_json::Map::new();
@@ -327,6 +277,90 @@ pub fn run(args: BenchArgs) -> Result<()> {
         write!(w, "{}", table(&v))?;
     }
     Ok(())
+}
+
+/// The checked settings of a run.
+struct Settings {
+    quick: bool,
+    repeats: usize,
+    ticks: usize,
+    scaling_max: usize,
+    memory_nodes: usize,
+    scenario: Option<PathBuf>,
+    cases: Vec<Case>,
+}
+
+/// The run's settings from the command line, each range checked.
+fn settings(args: &BenchArgs) -> Result<Settings> {
+    let q = args.quick;
+    let repeats = args.repeats.unwrap_or(if q { 3 } else { 15 });
+    if !(1..=1000).contains(&repeats) {
+        bail!("--repeats {repeats}: use 1 to 1000");
+    }
+    let ticks = args.ticks.unwrap_or(if q { 20 } else { 1000 });
+    if let Some(n) = args.residual_limit
+        && !(1..=1_000_000).contains(&n)
+    {
+        bail!("--residual-limit {n}: use 1 to 1000000");
+    }
+    if !(1..=1_000_000).contains(&ticks) {
+        bail!("--ticks {ticks}: use 1 to 1000000");
+    }
+    let least = hapticell_core::haptics::MIN_TICK_ITERATIONS.0;
+    if let Some(n) = args.iterations
+        && !(least..=100_000).contains(&n)
+    {
+        bail!(
+            "--iterations {n}: use {least} to 100000 (a dynamic haptic tick needs at least {least} CG iterations)"
+        );
+    }
+    if !(1..=64).contains(&args.threads) {
+        bail!("--threads {}: use 1 to 64", args.threads);
+    }
+    let scaling_max = args
+        .scaling_max
+        .unwrap_or(if q { 3_000 } else { 1_000_000 });
+    if !(1_000..=20_000_000).contains(&scaling_max) {
+        bail!("--scaling-max {scaling_max}: use 1000 to 20000000 nodes");
+    }
+    let memory_nodes = args
+        .memory_nodes
+        .unwrap_or(if q { 10_000 } else { 1_000_000 });
+    if !(1_000..=20_000_000).contains(&memory_nodes) {
+        bail!("--memory-nodes {memory_nodes}: use 1000 to 20000000");
+    }
+    if let Some(p) = &args.plot
+        && p.extension().and_then(|e| e.to_str()) != Some("png")
+    {
+        bail!("--plot {}: the file name must end in .png", p.display());
+    }
+    let scenario = match &args.scenario {
+        Some(p) => {
+            if !p.exists() {
+                bail!("--scenario {}: file not found", p.display());
+            }
+            Some(p.clone())
+        }
+        None if !q => {
+            let p = PathBuf::from(DEFAULT_SCENARIO);
+            p.exists().then_some(p)
+        }
+        None => None,
+    };
+    let cases: Vec<Case> = if args.only.is_empty() {
+        vec![Case::Sweep, Case::Liver, Case::Scaling, Case::Memory]
+    } else {
+        args.only.clone()
+    };
+    Ok(Settings {
+        quick: q,
+        repeats,
+        ticks,
+        scaling_max,
+        memory_nodes,
+        scenario,
+        cases,
+    })
 }
 
 /// BENCHMARKS.md: how it is made, what each case measures, the table of
@@ -982,6 +1016,9 @@ fn liver_setup<T: Real>(o: &LiverOptions) -> Result<LiverSetup<T>> {
     })
 }
 
+/// The liver case: the residual after a step load (cell-update CG and the
+/// multigrid tick solver, ticks to the target), then the tick's compute
+/// over the scenario's press.
 fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     progress("liver: building the model");
     let t_build = Instant::now();
@@ -993,15 +1030,107 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "liver: {} nodes ({}), {} iterations per tick",
         nodes, setup.source, setup.iterations
     ));
-    // 1. Residual ticks after a step load, with the tick's budget.
-    let mut rcnn = setup.cnn.clone();
+    let limit = o.residual_limit;
+    let (cg_ticks, history, loaded) = cg_residual_ticks(&setup.cnn, setup.iterations, limit)?;
+    let (multigrid, mg_residual_ticks) = multigrid_ticks(&setup.cnn, o)?;
+    let source = setup.source.clone();
+    let (iterations, tool_start_m) = (setup.iterations, setup.path.sample(0.0).0);
+    let press = press_ticks(setup, o)?;
+    let PressTicks {
+        mut times,
+        mut cpu,
+        mut stage_times,
+        contact_ticks,
+        fault_ticks,
+        max_force,
+        passes_per_tick,
+        multiply_adds_per_pass,
+        run_lengths,
+        fast,
+        spacing_m,
+    } = press;
+    let count_ticks = mg_residual_ticks;
+    // The least time these passes can take at the machine's peak.
+    let operator_bound_us = o
+        .fma_peak_per_s
+        .filter(|_| fast)
+        .map(|peak| passes_per_tick * multiply_adds_per_pass as f64 / peak * 1e6);
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    times.sort_by(f64::total_cmp);
+    let p50 = quantile(&times, 0.5);
+    let p99 = quantile(&times, 0.99);
+    let max = *times.last().unwrap_or(&f64::NAN);
+    cpu.sort_by(f64::total_cmp);
+    let cpu_us = json!({
+        "p50": quantile(&cpu, 0.5),
+        "p99": quantile(&cpu, 0.99),
+        "max": cpu.last().copied(),
+    });
+    progress(&format!(
+        "liver: tick compute p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us over {} ticks",
+        times.len()
+    ));
+    let stages_us = stage_percentiles(&mut stage_times);
+    let step_p50 = Stage::ALL
+        .iter()
+        .position(|&s| s == Stage::Step)
+        .map(|i| quantile(&stage_times[i], 0.5));
+    Ok(json!({
+        "source": source,
+        "nodes": nodes,
+        "spacing_m": spacing_m,
+        "precision": std::any::type_name::<T>(),
+        "threads": o.threads,
+        "solver": if fast { "cg, fast kernels" } else { "cg, reference kernels" },
+        "iterations_per_tick": iterations,
+        "residual_ticks": count_ticks,
+        "residual_ticks_solver": "multigrid mg-cg (hapticell_core::multigrid::residual_ticks)",
+        "residual_target": RESIDUAL_TARGET,
+        "residual_tick_limit": limit,
+        "multigrid": multigrid,
+        "residual_ticks_cg": cg_ticks,
+        "residual_after_ticks_cg": history,
+        "top_centre_m": press_point_m,
+        "tool_start_m": tool_start_m,
+        "step_load": {"force_n": [0.0, 0.0, -0.5], "cells": loaded},
+        "compute_us": {"p50": p50, "p99": p99, "max": max, "mean": mean},
+        "compute_cpu_us": cpu_us,
+        "compute_cpu_note": "CPU time of the whole process per tick (all threads, workers' spinning included)",
+        "stages_us": stages_us,
+        "stages_note": "each stage of the tick from the scene's own stage timers (hapticell_core::haptics::timing), percentiles over the same ticks as compute_us; the stages sum to a little less than the tick (the glue between them, waking the workers)",
+        "ticks": times.len(),
+        "contact_ticks": contact_ticks,
+        "fault_ticks": fault_ticks,
+        "fault_note": "ticks whose physics faulted (non-finite state, or a runaway clamped by the output saturation); the model is reset after each, as the runtime's safety stage does",
+        "max_force_n": max_force,
+        "operator_passes_per_tick": fast.then_some(passes_per_tick),
+        "multiply_adds_per_pass": multiply_adds_per_pass,
+        "cells_by_run_length": run_lengths,
+        "operator_bound_us": operator_bound_us,
+        "operator_bound_fraction_of_step_p50": operator_bound_us.zip(step_p50).map(|(b, s)| b / s),
+        "operator_bound_note": "the least time the tick's operator passes can take at the machine's multiply-add peak on these threads (fma_peak), with no memory traffic and no element-wise work: operator_passes_per_tick * multiply_adds_per_pass / peak",
+        "cells_by_run_length_note": "the share of the cells in runs (consecutive cells of one template) of each length: runs of 1-3 take the fast kernels' per-cell path, 4-7 their 4-lane vectors",
+        "build_s": build_s,
+        "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
+    }))
+}
+
+/// Ticks of the cell-update CG (the tick's budget of iterations each)
+/// until the residual after a step load is below [`RESIDUAL_TARGET`]: the
+/// count (`None`: more than `limit`), the residual after each tick, and
+/// the loaded cells.
+fn cg_residual_ticks<T: Real>(
+    cnn: &Cnn<T>,
+    iterations: usize,
+    limit: usize,
+) -> Result<(Option<usize>, Vec<f64>, usize)> {
+    let mut rcnn = cnn.clone();
     let loaded = apply_step_load(&mut rcnn)?;
     let opts = SolveOptions {
         tolerance: RESIDUAL_TARGET,
-        max_iterations: setup.iterations,
+        max_iterations: iterations,
         method: Method::Cg,
     };
-    let limit = o.residual_limit;
     let mut cg_ticks = None;
     let mut history = Vec::new();
     let t_res = Instant::now();
@@ -1020,11 +1149,16 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         "liver: residual below {RESIDUAL_TARGET:e} after {} ticks",
         cg_ticks.map_or(format!("more than {}", history.len()), |t| t.to_string())
     ));
-    drop(rcnn);
+    Ok((cg_ticks, history, loaded))
+}
 
-    // 1b. The same with the tick-budgeted multigrid solver (conjugate
-    // gradients preconditioned by one V-cycle per tick), and its tick time.
-    let mut mcnn = setup.cnn.clone();
+/// The same with the tick-budgeted multigrid solver (conjugate gradients
+/// preconditioned by one V-cycle per tick), and its tick time on one
+/// thread and on the case's threads: the report's `multigrid` object and
+/// the residual's tick count.
+fn multigrid_ticks<T: Real>(cnn: &Cnn<T>, o: &LiverOptions) -> Result<(Value, Option<usize>)> {
+    let limit = o.residual_limit;
+    let mut mcnn = cnn.clone();
     mcnn.reset();
     mcnn.clear_forces();
     let mut mg = TickSolver::new(&mut mcnn, TickOptions::method(TickMethod::MgCg))
@@ -1037,33 +1171,29 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             .ticks
             .map_or(format!("more than {limit}"), |t| t.to_string())
     ));
-    mcnn.reset();
-    mg.restart();
     let mg_ticks = if o.quick { 20 } else { 200 };
-    let mut mg_times = Vec::with_capacity(mg_ticks);
-    for _ in 0..mg_ticks {
-        let t = Instant::now();
-        let r = mg.tick(&mut mcnn);
-        mg_times.push(t.elapsed().as_secs_f64() * 1e6);
-        std::hint::black_box(r);
-    }
-    mg_times.sort_by(f64::total_cmp);
+    let time_ticks = |mcnn: &mut Cnn<T>, mg: &mut TickSolver<T>| {
+        mcnn.reset();
+        mg.restart();
+        let mut times = Vec::with_capacity(mg_ticks);
+        for _ in 0..mg_ticks {
+            let t = Instant::now();
+            let r = mg.tick(mcnn);
+            times.push(t.elapsed().as_secs_f64() * 1e6);
+            std::hint::black_box(r);
+        }
+        times.sort_by(f64::total_cmp);
+        times
+    };
+    let mg_times = time_ticks(&mut mcnn, &mut mg);
     // The same ticks with the liver case's threads (the kernels' chunks on
     // the worker pool; the multigrid's element-wise loops stay on the
     // calling thread).
-    let mut mg_times_t = Vec::with_capacity(mg_ticks);
+    let mut mg_times_t = Vec::new();
     if o.threads > 1 {
         let pool = Pool::new(o.threads).context("worker pool")?;
         mcnn.set_executor(ExecHandle(std::sync::Arc::new(pool)));
-        mcnn.reset();
-        mg.restart();
-        for _ in 0..mg_ticks {
-            let t = Instant::now();
-            let r = mg.tick(&mut mcnn);
-            mg_times_t.push(t.elapsed().as_secs_f64() * 1e6);
-            std::hint::black_box(r);
-        }
-        mg_times_t.sort_by(f64::total_cmp);
+        mg_times_t = time_ticks(&mut mcnn, &mut mg);
     }
     let multigrid = json!({
         "method": "mg-cg (CG preconditioned by one V-cycle, 1 step per tick)",
@@ -1085,10 +1215,30 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             "max": mg_times_t.last().copied(),
         })),
     });
-    drop(mcnn);
-    drop(mg);
+    Ok((multigrid, count.ticks))
+}
 
-    // 2. Tick compute over the scenario's press, compressed into `ticks`.
+/// What the press's ticks measured.
+struct PressTicks {
+    /// Wall time of each tick (us).
+    times: Vec<f64>,
+    /// The process's CPU time of each tick (us).
+    cpu: Vec<f64>,
+    /// Each stage's time of each tick (us), in [`Stage::ALL`]'s order.
+    stage_times: [Vec<f64>; 5],
+    contact_ticks: usize,
+    fault_ticks: usize,
+    max_force: f64,
+    passes_per_tick: f64,
+    multiply_adds_per_pass: u64,
+    run_lengths: Value,
+    fast: bool,
+    spacing_m: f64,
+}
+
+/// The tick's compute over the scenario's press, compressed into
+/// `o.ticks` ticks, timed one after another.
+fn press_ticks<T: Real>(setup: LiverSetup<T>, o: &LiverOptions) -> Result<PressTicks> {
     let mut cfg = SceneConfig::new(setup.tool_radius_m);
     cfg.device = hapticell_core::haptics::DeviceSpec::preset(&setup.device)
         .unwrap_or_else(hapticell_core::haptics::DeviceSpec::falcon);
@@ -1103,7 +1253,6 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
     let mut cpu = Vec::with_capacity(o.ticks);
     // Per stage of the tick (read, collide, step, react, render), from the
     // scene's own stage timers (us).
-    use hapticell_core::haptics::timing::Stage;
     let mut stage_times: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(o.ticks));
     let mut contact_ticks = 0usize;
     // Ticks whose physics faulted (non-finite, or a runaway clamped by the
@@ -1146,26 +1295,23 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
         / times.len().max(1) as f64;
     let multiply_adds_per_pass = sim.scene().cnn().plan().multiply_adds();
     let run_lengths = run_length_shares(sim.scene().cnn().plan());
-    // The least time these passes can take at the machine's peak.
-    let operator_bound_us = o
-        .fma_peak_per_s
-        .filter(|_| fast)
-        .map(|peak| passes_per_tick * multiply_adds_per_pass as f64 / peak * 1e6);
-    let mean = times.iter().sum::<f64>() / times.len() as f64;
-    times.sort_by(f64::total_cmp);
-    let p50 = quantile(&times, 0.5);
-    let p99 = quantile(&times, 0.99);
-    let max = *times.last().unwrap_or(&f64::NAN);
-    cpu.sort_by(f64::total_cmp);
-    let cpu_us = json!({
-        "p50": quantile(&cpu, 0.5),
-        "p99": quantile(&cpu, 0.99),
-        "max": cpu.last().copied(),
-    });
-    progress(&format!(
-        "liver: tick compute p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us over {} ticks",
-        times.len()
-    ));
+    Ok(PressTicks {
+        times,
+        cpu,
+        stage_times,
+        contact_ticks,
+        fault_ticks,
+        max_force,
+        passes_per_tick,
+        multiply_adds_per_pass,
+        run_lengths,
+        fast,
+        spacing_m: sim.scene().cnn().grid().spacing_m(),
+    })
+}
+
+/// Each stage's percentiles (us) over the ticks, by stage name.
+fn stage_percentiles(stage_times: &mut [Vec<f64>; 5]) -> serde_json::Map<String, Value> {
     let mut stages_us = serde_json::Map::new();
     for (v, s) in stage_times.iter_mut().zip(Stage::ALL) {
         v.sort_by(f64::total_cmp);
@@ -1179,48 +1325,7 @@ fn liver_case<T: Real>(o: &LiverOptions) -> Result<Value> {
             }),
         );
     }
-    let step_p50 = Stage::ALL
-        .iter()
-        .position(|&s| s == Stage::Step)
-        .map(|i| quantile(&stage_times[i], 0.5));
-    Ok(json!({
-        "source": setup.source,
-        "nodes": nodes,
-        "spacing_m": sim.scene().cnn().grid().spacing_m(),
-        "precision": std::any::type_name::<T>(),
-        "threads": o.threads,
-        "solver": if fast { "cg, fast kernels" } else { "cg, reference kernels" },
-        "iterations_per_tick": setup.iterations,
-        "residual_ticks": count.ticks,
-        "residual_ticks_solver": "multigrid mg-cg (hapticell_core::multigrid::residual_ticks)",
-        "residual_target": RESIDUAL_TARGET,
-        "residual_tick_limit": limit,
-        "multigrid": multigrid,
-        "residual_ticks_cg": cg_ticks,
-        "residual_after_ticks_cg": history,
-        "top_centre_m": press_point_m,
-        "tool_start_m": setup.path.sample(0.0).0,
-        "step_load": {"force_n": [0.0, 0.0, -0.5], "cells": loaded},
-        "compute_us": {"p50": p50, "p99": p99, "max": max, "mean": mean},
-        "compute_cpu_us": cpu_us,
-        "compute_cpu_note": "CPU time of the whole process per tick (all threads, workers' spinning included)",
-        "stages_us": stages_us,
-        "stages_note": "each stage of the tick from the scene's own stage timers (hapticell_core::haptics::timing), percentiles over the same ticks as compute_us; the stages sum to a little less than the tick (the glue between them, waking the workers)",
-        "ticks": times.len(),
-        "contact_ticks": contact_ticks,
-        "fault_ticks": fault_ticks,
-        "fault_note": "ticks whose physics faulted (non-finite state, or a runaway clamped by the output saturation); the model is reset after each, as the runtime's safety stage does",
-        "max_force_n": max_force,
-        "operator_passes_per_tick": fast.then_some(passes_per_tick),
-        "multiply_adds_per_pass": multiply_adds_per_pass,
-        "cells_by_run_length": run_lengths,
-        "operator_bound_us": operator_bound_us,
-        "operator_bound_fraction_of_step_p50": operator_bound_us.zip(step_p50).map(|(b, s)| b / s),
-        "operator_bound_note": "the least time the tick's operator passes can take at the machine's multiply-add peak on these threads (fma_peak), with no memory traffic and no element-wise work: operator_passes_per_tick * multiply_adds_per_pass / peak",
-        "cells_by_run_length_note": "the share of the cells in runs (consecutive cells of one template) of each length: runs of 1-3 take the fast kernels' per-cell path, 4-7 their 4-lane vectors",
-        "build_s": build_s,
-        "note": "ticks timed one after another as fast as they run (not in real time), the tool path compressed into them",
-    }))
+    stages_us
 }
 
 // ----- scaling --------------------------------------------------------
@@ -1329,6 +1434,22 @@ fn scaling_case(max_nodes: usize, budget: usize, quick: bool) -> Result<Vec<Scal
     Ok(rows)
 }
 
+/// The scaling plot's axes: nodes and tick time (ms), with room around
+/// the data on the log scales.
+fn scaling_ranges(rows: &[ScalingRow]) -> ((f64, f64), (f64, f64)) {
+    let xs = rows.iter().map(|r| r.nodes as f64);
+    let x = (
+        xs.clone().fold(f64::INFINITY, f64::min) / 1.5,
+        xs.fold(0.0, f64::max) * 1.5,
+    );
+    let ys = rows.iter().map(|r| r.tick_ms);
+    let y = (
+        ys.clone().fold(f64::INFINITY, f64::min).min(1.0) / 2.0,
+        ys.fold(0.0, f64::max).max(1.0) * 2.0,
+    );
+    (x, y)
+}
+
 fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize) -> Result<()> {
     use plotters::prelude::*;
     if rows.is_empty() {
@@ -1345,16 +1466,7 @@ fn plot_scaling(path: &Path, rows: &[ScalingRow], budget: usize) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create folder {}", dir.display()))?;
     }
-    let xs = rows.iter().map(|r| r.nodes as f64);
-    let (x0, x1) = (
-        xs.clone().fold(f64::INFINITY, f64::min) / 1.5,
-        xs.fold(0.0, f64::max) * 1.5,
-    );
-    let ys = rows.iter().map(|r| r.tick_ms);
-    let (y0, y1) = (
-        ys.clone().fold(f64::INFINITY, f64::min).min(1.0) / 2.0,
-        ys.fold(0.0, f64::max).max(1.0) * 2.0,
-    );
+    let ((x0, x1), (y0, y1)) = scaling_ranges(rows);
     let e = |x: &dyn std::fmt::Display| anyhow::anyhow!("plotting failed: {x}");
     {
         let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
@@ -1556,8 +1668,19 @@ fn t(v: &Value) -> String {
 }
 
 fn table(v: &Value) -> String {
-    use std::fmt::Write as _;
     let mut s = String::new();
+    table_machine(&mut s, v);
+    table_sweep(&mut s, v);
+    table_liver(&mut s, v);
+    table_liver_residual(&mut s, v);
+    table_scaling(&mut s, v);
+    table_memory(&mut s, v);
+    s
+}
+
+/// The machine line and the multiply-add peak.
+fn table_machine(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
     let m = &v["machine"];
     let _ = writeln!(
         s,
@@ -1579,6 +1702,11 @@ fn table(v: &Value) -> String {
             f(&pk["multiply_adds_per_s_2_threads"]) / 1e9
         );
     }
+}
+
+/// The sweep case's rows.
+fn table_sweep(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
     if let Some(rows) = v["sweep"].as_array() {
         let _ = writeln!(s, "\nsweep (hex templates, f32, median of repeated sweeps)");
         let _ = writeln!(
@@ -1610,103 +1738,123 @@ fn table(v: &Value) -> String {
             );
         }
     }
+}
+
+/// The liver case: its tick compute, stages and operator bound.
+fn table_liver(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
     let l = &v["liver"];
-    if l.is_object() {
-        let c = &l["compute_us"];
-        let _ = writeln!(
-            s,
-            "\nliver: {} nodes ({}), {}, {}, {} thread(s), {} iterations per tick",
-            l["nodes"],
-            t(&l["source"]),
-            t(&l["precision"]),
-            t(&l["solver"]),
-            l["threads"],
-            l["iterations_per_tick"]
-        );
-        let _ = writeln!(
-            s,
-            "  tick compute us: p50 {:.0}  p99 {:.0}  max {:.0}  (over {} ticks, {} in contact, {} faulted)",
-            f(&c["p50"]),
-            f(&c["p99"]),
-            f(&c["max"]),
-            l["ticks"],
-            l["contact_ticks"],
-            l["fault_ticks"]
-        );
-        let cc = &l["compute_cpu_us"];
-        let _ = writeln!(
-            s,
-            "  tick cpu us:     p50 {:.0}  p99 {:.0}  max {:.0}",
-            f(&cc["p50"]),
-            f(&cc["p99"]),
-            f(&cc["max"])
-        );
-        if let (Some(passes), Some(bound)) = (
-            l["operator_passes_per_tick"].as_f64(),
-            l["operator_bound_us"].as_f64(),
-        ) {
-            let _ = writeln!(
-                s,
-                "  operator: {passes:.2} passes per tick of {:.1} M multiply-adds; at the machine's peak at least {bound:.0} us ({:.0}% of the step's p50)",
-                f(&l["multiply_adds_per_pass"]) / 1e6,
-                100.0 * f(&l["operator_bound_fraction_of_step_p50"])
-            );
-        }
-        let runs = &l["cells_by_run_length"];
-        if runs.is_object() {
-            let _ = write!(s, "  cells by run length:");
-            for k in ["1", "2-3", "4-7", "8-15", "16-31", "32+"] {
-                let _ = write!(s, "  {k}: {:.1}%", 100.0 * f(&runs[k]));
-            }
-            let _ = writeln!(s);
-        }
-        let st = &l["stages_us"];
-        if st.is_object() {
-            let _ = write!(s, "  tick stages us (p50 / p99):");
-            for stage in hapticell_core::haptics::timing::Stage::ALL {
-                let p = &st[stage.name()];
-                let _ = write!(
-                    s,
-                    "  {} {:.1} / {:.1}",
-                    stage.name(),
-                    f(&p["p50"]),
-                    f(&p["p99"])
-                );
-            }
-            let _ = writeln!(s);
-        }
-        let ticks = |k: &Value| match k.as_u64() {
-            Some(t) => t.to_string(),
-            None => format!("not within {} ticks", l["residual_tick_limit"]),
-        };
-        let mg = &l["multigrid"];
-        let _ = writeln!(
-            s,
-            "  residual ticks (static relative residual < 1e-3 after a step load): multigrid {}, cg ({} iterations per tick) {}",
-            ticks(&l["residual_ticks"]),
-            l["iterations_per_tick"],
-            ticks(&l["residual_ticks_cg"])
-        );
-        let _ = writeln!(
-            s,
-            "  multigrid tick us (1 thread): p50 {:.0}  p99 {:.0}  max {:.0}  ({:.1} sweep equivalents per tick)",
-            f(&mg["tick_us"]["p50"]),
-            f(&mg["tick_us"]["p99"]),
-            f(&mg["tick_us"]["max"]),
-            f(&mg["work_per_tick_sweeps"])
-        );
-        let t = &mg["tick_us_threads"];
-        if !t.is_null() {
-            let _ = writeln!(
-                s,
-                "  multigrid tick us ({} threads): p50 {:.0}  p99 {:.0}  max {:.0}",
-                t["threads"],
-                f(&t["p50"]),
-                f(&t["p99"]),
-                f(&t["max"])
-            );
-        }
+    if !l.is_object() {
+        return;
     }
+    let c = &l["compute_us"];
+    let _ = writeln!(
+        s,
+        "\nliver: {} nodes ({}), {}, {}, {} thread(s), {} iterations per tick",
+        l["nodes"],
+        t(&l["source"]),
+        t(&l["precision"]),
+        t(&l["solver"]),
+        l["threads"],
+        l["iterations_per_tick"]
+    );
+    let _ = writeln!(
+        s,
+        "  tick compute us: p50 {:.0}  p99 {:.0}  max {:.0}  (over {} ticks, {} in contact, {} faulted)",
+        f(&c["p50"]),
+        f(&c["p99"]),
+        f(&c["max"]),
+        l["ticks"],
+        l["contact_ticks"],
+        l["fault_ticks"]
+    );
+    let cc = &l["compute_cpu_us"];
+    let _ = writeln!(
+        s,
+        "  tick cpu us:     p50 {:.0}  p99 {:.0}  max {:.0}",
+        f(&cc["p50"]),
+        f(&cc["p99"]),
+        f(&cc["max"])
+    );
+    if let (Some(passes), Some(bound)) = (
+        l["operator_passes_per_tick"].as_f64(),
+        l["operator_bound_us"].as_f64(),
+    ) {
+        let _ = writeln!(
+            s,
+            "  operator: {passes:.2} passes per tick of {:.1} M multiply-adds; at the machine's peak at least {bound:.0} us ({:.0}% of the step's p50)",
+            f(&l["multiply_adds_per_pass"]) / 1e6,
+            100.0 * f(&l["operator_bound_fraction_of_step_p50"])
+        );
+    }
+    let runs = &l["cells_by_run_length"];
+    if runs.is_object() {
+        let _ = write!(s, "  cells by run length:");
+        for k in ["1", "2-3", "4-7", "8-15", "16-31", "32+"] {
+            let _ = write!(s, "  {k}: {:.1}%", 100.0 * f(&runs[k]));
+        }
+        let _ = writeln!(s);
+    }
+    let st = &l["stages_us"];
+    if st.is_object() {
+        let _ = write!(s, "  tick stages us (p50 / p99):");
+        for stage in hapticell_core::haptics::timing::Stage::ALL {
+            let p = &st[stage.name()];
+            let _ = write!(
+                s,
+                "  {} {:.1} / {:.1}",
+                stage.name(),
+                f(&p["p50"]),
+                f(&p["p99"])
+            );
+        }
+        let _ = writeln!(s);
+    }
+}
+
+/// The liver case's residual ticks and multigrid tick times.
+fn table_liver_residual(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
+    let l = &v["liver"];
+    if !l.is_object() {
+        return;
+    }
+    let ticks = |k: &Value| match k.as_u64() {
+        Some(t) => t.to_string(),
+        None => format!("not within {} ticks", l["residual_tick_limit"]),
+    };
+    let mg = &l["multigrid"];
+    let _ = writeln!(
+        s,
+        "  residual ticks (static relative residual < 1e-3 after a step load): multigrid {}, cg ({} iterations per tick) {}",
+        ticks(&l["residual_ticks"]),
+        l["iterations_per_tick"],
+        ticks(&l["residual_ticks_cg"])
+    );
+    let _ = writeln!(
+        s,
+        "  multigrid tick us (1 thread): p50 {:.0}  p99 {:.0}  max {:.0}  ({:.1} sweep equivalents per tick)",
+        f(&mg["tick_us"]["p50"]),
+        f(&mg["tick_us"]["p99"]),
+        f(&mg["tick_us"]["max"]),
+        f(&mg["work_per_tick_sweeps"])
+    );
+    let t = &mg["tick_us_threads"];
+    if !t.is_null() {
+        let _ = writeln!(
+            s,
+            "  multigrid tick us ({} threads): p50 {:.0}  p99 {:.0}  max {:.0}",
+            t["threads"],
+            f(&t["p50"]),
+            f(&t["p99"]),
+            f(&t["max"])
+        );
+    }
+}
+
+/// The scaling case's rows.
+fn table_scaling(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
     if let Some(rows) = v["scaling"].as_array() {
         let _ = writeln!(
             s,
@@ -1731,6 +1879,11 @@ fn table(v: &Value) -> String {
             );
         }
     }
+}
+
+/// The memory case's peaks.
+fn table_memory(s: &mut String, v: &Value) {
+    use std::fmt::Write as _;
     let mem = &v["memory"];
     if mem.is_object() {
         let _ = writeln!(
@@ -1752,5 +1905,4 @@ fn table(v: &Value) -> String {
             }
         }
     }
-    s
 }
