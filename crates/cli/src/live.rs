@@ -185,17 +185,63 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
     }
     let load_start = load_average();
     run.stop.arm();
-    let mut running =
-        runtime::start(run.sim, run.device, cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let running = runtime::start(run.sim, run.device, cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let running = watch(running, run.quiet, &run.stop);
+    let (report, mut sim) = running.join().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model_age = sim.model_age_ticks();
+    let physics = sim.physics_report();
+    let mut v = stats_json(
+        &report,
+        physics.as_ref(),
+        model_age.as_ref(),
+        load_start,
+        run.extra,
+    )?;
+    add_plots(&mut v, &report, &run.out);
+    runtime::write_json_atomic(&run.out.join("stats.json"), &v)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if !run.quiet {
+        print_summary(&report, &run.out);
+        if let (Some(p), Some(a)) = (physics.as_ref(), model_age.as_ref()) {
+            println!(
+                "physics thread: {} steps at {:.1} Hz on {} thread(s), period {:.1}-{:.1} ms ({} late steps, {} changes), step p50 {:.0} us p99 {:.0} us; contact model age p50 {:.0} p99 {:.0} max {:.0} ticks",
+                p.steps,
+                p.rate_hz,
+                p.threads,
+                p.period_s.start * 1e3,
+                p.period_s.max * 1e3,
+                p.late_steps,
+                p.period_s.changes,
+                p.step_us.p50,
+                p.step_us.p99,
+                a.p50,
+                a.p99,
+                a.max
+            );
+        }
+    }
+    if let Some(fault) = &report.device_fault {
+        bail!(
+            "the device failed: {fault}; the force was ramped to zero and the run stopped after {:.2} s (its outputs are in {})",
+            report.ticks as f64 / report.rate_hz,
+            run.out.display()
+        );
+    }
+    Ok((report, v))
+}
+
+/// Waits for the loop to end (or a stop request), with a status line on
+/// a terminal and a progress line every 10 s in a log.
+fn watch(mut running: runtime::Running, quiet: bool, stop: &Stop) -> runtime::Running {
     let ctl = running.control();
-    let tty = !run.quiet && std::io::stderr().is_terminal();
+    let tty = !quiet && std::io::stderr().is_terminal();
     // Without a terminal (a log, a pipe): the status as a line every 10 s.
-    let log = !run.quiet && !tty;
+    let log = !quiet && !tty;
     let started = std::time::Instant::now();
     let mut last_line = Duration::ZERO;
     while !running.is_finished() {
         std::thread::sleep(Duration::from_millis(100));
-        if run.stop.requested() {
+        if stop.requested() {
             ctl.stop();
         }
         if log && started.elapsed() >= last_line + Duration::from_secs(10) {
@@ -232,10 +278,19 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
     if tty {
         eprintln!();
     }
-    let (report, mut sim) = running.join().map_err(|e| anyhow::anyhow!("{e}"))?;
-    let model_age = sim.model_age_ticks();
-    let physics = sim.physics_report();
-    let mut v = serde_json::to_value(&report).context("cannot encode stats")?;
+    running
+}
+
+/// stats.json's value: the run's report, the loops and the physics' own
+/// account, the machine, and the caller's extra keys.
+fn stats_json(
+    report: &RunReport,
+    physics: Option<&hapticell_rt::two_loop::PhysicsReport>,
+    model_age: Option<&hapticell_rt::stats::Percentiles>,
+    load_start: Option<f64>,
+    extra: Vec<(String, Value)>,
+) -> Result<Value> {
+    let mut v = serde_json::to_value(report).context("cannot encode stats")?;
     if let Value::Object(m) = &mut v {
         m.insert(
             "loops".into(),
@@ -245,7 +300,7 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
                 "single-rate"
             }),
         );
-        if let Some(p) = &physics {
+        if let Some(p) = physics {
             m.insert(
                 "physics".into(),
                 json!({
@@ -268,12 +323,16 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
                 "load_average_1m_end": load_average(),
             }),
         );
-        for (k, x) in run.extra {
+        for (k, x) in extra {
             m.insert(k, x);
         }
     }
-    // The pictures of what the hand felt, from force.csv; a run whose
-    // plots fail still has its numbers.
+    Ok(v)
+}
+
+/// The pictures of what the hand felt, from force.csv, into `v`'s
+/// `plots`; a run whose plots fail still has its numbers.
+fn add_plots(v: &mut Value, report: &RunReport, out: &Path) {
     let events: Vec<(f64, &str)> = report
         .watchdog
         .events
@@ -285,49 +344,14 @@ pub fn live(run: LiveRun) -> Result<(RunReport, Value)> {
         .find_map(|k| v[*k].as_str())
         .unwrap_or(if v["demo"].is_null() { "run" } else { "demo" })
         .to_string();
-    match crate::output::history::run_plots(
-        &run.out.join("force.csv"),
-        report.ticks,
-        &events,
-        &label,
-    ) {
+    match crate::output::history::run_plots(&out.join("force.csv"), report.ticks, &events, &label) {
         Ok(files) => {
-            if let Value::Object(m) = &mut v {
+            if let Value::Object(m) = v {
                 m.insert("plots".into(), json!(files));
             }
         }
         Err(e) => eprintln!("warning: no plots: {}", crate::one_line(&format!("{e:#}"))),
     }
-    runtime::write_json_atomic(&run.out.join("stats.json"), &v)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    if !run.quiet {
-        print_summary(&report, &run.out);
-        if let (Some(p), Some(a)) = (&physics, &model_age) {
-            println!(
-                "physics thread: {} steps at {:.1} Hz on {} thread(s), period {:.1}-{:.1} ms ({} late steps, {} changes), step p50 {:.0} us p99 {:.0} us; contact model age p50 {:.0} p99 {:.0} max {:.0} ticks",
-                p.steps,
-                p.rate_hz,
-                p.threads,
-                p.period_s.start * 1e3,
-                p.period_s.max * 1e3,
-                p.late_steps,
-                p.period_s.changes,
-                p.step_us.p50,
-                p.step_us.p99,
-                a.p50,
-                a.p99,
-                a.max
-            );
-        }
-    }
-    if let Some(fault) = &report.device_fault {
-        bail!(
-            "the device failed: {fault}; the force was ramped to zero and the run stopped after {:.2} s (its outputs are in {})",
-            report.ticks as f64 / report.rate_hz,
-            run.out.display()
-        );
-    }
-    Ok((report, v))
 }
 
 /// Prints the stats in a few lines.

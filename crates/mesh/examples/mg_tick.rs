@@ -47,33 +47,8 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let nodes: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(56_000);
-    let flag = |name: &str| {
-        args.iter()
-            .position(|a| a == name)
-            .and_then(|i| args.get(i + 1))
-            .and_then(|s| s.parse::<usize>().ok())
-    };
-    let threads = flag("--threads").unwrap_or(1);
-    let reps = flag("--reps").unwrap_or(100).max(1);
-    let Some(path) = liver_model::shared_obj() else {
-        return;
-    };
-    let t0 = Instant::now();
-    let mut cnn = liver_model::liver(&path, nodes);
-    if threads >= 2 {
-        cnn.set_executor(ExecHandle(Arc::new(Scoped)));
-    }
-    eprintln!(
-        "liver: {} cells, h = {:.2} mm, built in {:.2} s, {} thread(s)",
-        cnn.cell_count(),
-        cnn.grid().spacing_m() * 1e3,
-        t0.elapsed().as_secs_f64(),
-        threads.min(2)
-    );
-    let force: Vec<_> = cnn.cells().map(|n| (n, cnn.force(n))).collect();
+/// The tick and hierarchy settings compared, with their names.
+fn settings() -> Vec<(&'static str, TickOptions)> {
     let cheb = |steps: usize| HierarchyOptions {
         pre_smooth: steps,
         post_smooth: steps,
@@ -89,7 +64,7 @@ fn main() {
         },
         ..HierarchyOptions::default()
     };
-    let settings: Vec<(&str, TickOptions)> = vec![
+    vec![
         ("mgcg, cheb(1,1)", TickOptions::method(TickMethod::MgCg)),
         (
             "mgcg, cheb(1,1), recursive r",
@@ -165,7 +140,37 @@ fn main() {
                 ..TickOptions::method(TickMethod::MgCg)
             },
         ),
-    ];
+    ]
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let nodes: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(56_000);
+    let flag = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|s| s.parse::<usize>().ok())
+    };
+    let threads = flag("--threads").unwrap_or(1);
+    let reps = flag("--reps").unwrap_or(100).max(1);
+    let Some(path) = liver_model::shared_obj() else {
+        return;
+    };
+    let t0 = Instant::now();
+    let mut cnn = liver_model::liver(&path, nodes);
+    if threads >= 2 {
+        cnn.set_executor(ExecHandle(Arc::new(Scoped)));
+    }
+    eprintln!(
+        "liver: {} cells, h = {:.2} mm, built in {:.2} s, {} thread(s)",
+        cnn.cell_count(),
+        cnn.grid().spacing_m() * 1e3,
+        t0.elapsed().as_secs_f64(),
+        threads.min(2)
+    );
+    let force: Vec<_> = cnn.cells().map(|n| (n, cnn.force(n))).collect();
+    let settings = settings();
     println!(
         "| setting | ticks to 1e-3 | work/tick (sweeps) | p50 us/tick | p50 us/sweep | tick/sweep | time to 1e-3 (ms) |"
     );

@@ -205,7 +205,32 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
         .chunks_exact(2)
         .map(|c| u16::from_le_bytes([c[0], c[1]]))
         .collect();
-    let embedding = match r.u8("the embedding flag")? {
+    let embedding = read_embedding(&mut r, cubes)?;
+    if r.pos != payload.len() {
+        return Err(MeshError::ModelFile(format!(
+            "{} unexpected bytes at the end",
+            payload.len() - r.pos
+        )));
+    }
+    Ok(VoxelModel {
+        origin_m,
+        spacing_m,
+        cubes,
+        active,
+        material_ids,
+        embedding,
+        input_volume_m3,
+        islands,
+    })
+}
+
+/// The surface embedding after its flag (0: none, 1: one follows), each
+/// vertex tied to a cube of the grid of `cubes`.
+fn read_embedding(
+    r: &mut Reader,
+    cubes: [usize; 3],
+) -> Result<Option<SurfaceEmbedding>, MeshError> {
+    Ok(match r.u8("the embedding flag")? {
         0 => None,
         1 => {
             let nv = r.u64("vertex count")?;
@@ -252,22 +277,6 @@ pub fn model_from_bytes(d: &[u8]) -> Result<VoxelModel, MeshError> {
             Some(SurfaceEmbedding::from_parts(rest, tris, cube, local))
         }
         f => return Err(MeshError::ModelFile(format!("bad embedding flag {f}"))),
-    };
-    if r.pos != payload.len() {
-        return Err(MeshError::ModelFile(format!(
-            "{} unexpected bytes at the end",
-            payload.len() - r.pos
-        )));
-    }
-    Ok(VoxelModel {
-        origin_m,
-        spacing_m,
-        cubes,
-        active,
-        material_ids,
-        embedding,
-        input_volume_m3,
-        islands,
     })
 }
 

@@ -459,79 +459,15 @@ fn surface_rule(
     let [wx, wy, wz] = w;
     let idx = |i: usize, j: usize, k: usize| i + wx * (j + wy * k);
     let mut state = vec![UNKNOWN; wx * wy * wz];
-    // 1. Boundary cubes: the closed triangle-cube overlap, a hair larger
-    //    than the cube so that rounding cannot open a gap.
-    let half = 0.5 * h * (1.0 + 1e-9);
-    let nt = s.triangles.len();
-    for (ti, t) in s.triangles.iter().enumerate() {
-        if ti % 4096 == 0 {
-            progress(0.5 * ti as f64 / nt as f64);
-        }
-        let p = t.map(|v| s.positions[v as usize]);
-        let mut r = [(0usize, 0usize); 3];
-        for ax in 0..3 {
-            let lo = p[0][ax].min(p[1][ax]).min(p[2][ax]);
-            let hi = p[0][ax].max(p[1][ax]).max(p[2][ax]);
-            let i0 = (((lo - wo[ax]) / h) - 1e-7).floor().max(0.0) as usize;
-            let i1 = ((((hi - wo[ax]) / h) + 1e-7).floor().max(0.0) as usize).min(w[ax] - 1);
-            r[ax] = (i0.min(w[ax] - 1), i1);
-        }
-        for k in r[2].0..=r[2].1 {
-            for j in r[1].0..=r[1].1 {
-                for i in r[0].0..=r[0].1 {
-                    let c = idx(i, j, k);
-                    if state[c] == BOUNDARY {
-                        continue;
-                    }
-                    let centre = [
-                        wo[0] + (i as f64 + 0.5) * h,
-                        wo[1] + (j as f64 + 0.5) * h,
-                        wo[2] + (k as f64 + 0.5) * h,
-                    ];
-                    if triangle_box_overlap(centre, half, p[0], p[1], p[2]) {
-                        state[c] = BOUNDARY;
-                    }
-                }
-            }
-        }
-    }
+    // 1. Boundary cubes.
+    mark_boundary(s, wo, w, h, &mut state, progress);
     progress(0.5);
     // 2. Flood fill from the corner (the outer padding layer is outside).
     let cols = Columns::new(s, [wo[0], wo[1]], h, wx, wy);
     let mut stack: Vec<usize> = Vec::new();
     let mut zs = Vec::new();
     let fill = |state: &mut Vec<u8>, seed: usize, value: u8, stack: &mut Vec<usize>| {
-        state[seed] = value;
-        stack.push(seed);
-        while let Some(c) = stack.pop() {
-            let i = c % wx;
-            let j = (c / wx) % wy;
-            let k = c / (wx * wy);
-            let mut visit = |n: usize| {
-                if state[n] == UNKNOWN {
-                    state[n] = value;
-                    stack.push(n);
-                }
-            };
-            if i > 0 {
-                visit(c - 1);
-            }
-            if i + 1 < wx {
-                visit(c + 1);
-            }
-            if j > 0 {
-                visit(c - wx);
-            }
-            if j + 1 < wy {
-                visit(c + wx);
-            }
-            if k > 0 {
-                visit(c - wx * wy);
-            }
-            if k + 1 < wz {
-                visit(c + wx * wy);
-            }
-        }
+        flood_fill(state, w, seed, value, stack)
     };
     fill(&mut state, 0, OUTSIDE, &mut stack);
     progress(0.7);
@@ -586,6 +522,94 @@ fn surface_rule(
         }
     }
     Ok(out)
+}
+
+/// Marks the working grid's cubes that a triangle of `s` touches as
+/// [`BOUNDARY`]: the closed triangle-cube overlap, a hair larger than the
+/// cube so that rounding cannot open a gap. The grid starts at `wo` (m),
+/// `w` cubes of edge `h` (m).
+fn mark_boundary(
+    s: &TriMesh,
+    wo: [f64; 3],
+    w: [usize; 3],
+    h: f64,
+    state: &mut [u8],
+    progress: &mut dyn FnMut(f64),
+) {
+    let [wx, wy, _] = w;
+    let idx = |i: usize, j: usize, k: usize| i + wx * (j + wy * k);
+    let half = 0.5 * h * (1.0 + 1e-9);
+    let nt = s.triangles.len();
+    for (ti, t) in s.triangles.iter().enumerate() {
+        if ti % 4096 == 0 {
+            progress(0.5 * ti as f64 / nt as f64);
+        }
+        let p = t.map(|v| s.positions[v as usize]);
+        let mut r = [(0usize, 0usize); 3];
+        for ax in 0..3 {
+            let lo = p[0][ax].min(p[1][ax]).min(p[2][ax]);
+            let hi = p[0][ax].max(p[1][ax]).max(p[2][ax]);
+            let i0 = (((lo - wo[ax]) / h) - 1e-7).floor().max(0.0) as usize;
+            let i1 = ((((hi - wo[ax]) / h) + 1e-7).floor().max(0.0) as usize).min(w[ax] - 1);
+            r[ax] = (i0.min(w[ax] - 1), i1);
+        }
+        for k in r[2].0..=r[2].1 {
+            for j in r[1].0..=r[1].1 {
+                for i in r[0].0..=r[0].1 {
+                    let c = idx(i, j, k);
+                    if state[c] == BOUNDARY {
+                        continue;
+                    }
+                    let centre = [
+                        wo[0] + (i as f64 + 0.5) * h,
+                        wo[1] + (j as f64 + 0.5) * h,
+                        wo[2] + (k as f64 + 0.5) * h,
+                    ];
+                    if triangle_box_overlap(centre, half, p[0], p[1], p[2]) {
+                        state[c] = BOUNDARY;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Gives `value` to `seed` and every [`UNKNOWN`] cube face-connected to it
+/// through unknown cubes, in the working grid of `w` cubes (`stack` is
+/// scratch).
+fn flood_fill(state: &mut [u8], w: [usize; 3], seed: usize, value: u8, stack: &mut Vec<usize>) {
+    let [wx, wy, wz] = w;
+    state[seed] = value;
+    stack.push(seed);
+    while let Some(c) = stack.pop() {
+        let i = c % wx;
+        let j = (c / wx) % wy;
+        let k = c / (wx * wy);
+        let mut visit = |n: usize| {
+            if state[n] == UNKNOWN {
+                state[n] = value;
+                stack.push(n);
+            }
+        };
+        if i > 0 {
+            visit(c - 1);
+        }
+        if i + 1 < wx {
+            visit(c + 1);
+        }
+        if j > 0 {
+            visit(c - wx);
+        }
+        if j + 1 < wy {
+            visit(c + wx);
+        }
+        if k > 0 {
+            visit(c - wx * wy);
+        }
+        if k + 1 < wz {
+            visit(c + wx * wy);
+        }
+    }
 }
 
 /// Face-connected components of the mask: (label per cube, 0 = inactive;

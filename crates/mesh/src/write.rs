@@ -155,130 +155,147 @@ pub fn msh_bytes(m: &Mesh, version: MshVersion, binary: bool) -> Vec<u8> {
         o.push(b'\n');
     }
     o.extend_from_slice(b"$EndMeshFormat\n");
-    let np = positions.len();
-    let ne = elems.len();
     match version {
-        MshVersion::V22 => {
-            o.extend_from_slice(format!("$Nodes\n{np}\n").as_bytes());
-            for (i, p) in positions.iter().enumerate() {
-                if binary {
-                    o.extend_from_slice(&(i as i32 + 1).to_le_bytes());
-                    for x in p {
-                        o.extend_from_slice(&x.to_le_bytes());
-                    }
-                } else {
-                    o.extend_from_slice(
-                        format!("{} {:e} {:e} {:e}\n", i + 1, p[0], p[1], p[2]).as_bytes(),
-                    );
-                }
-            }
-            if binary {
-                o.push(b'\n');
-            }
-            o.extend_from_slice(format!("$EndNodes\n$Elements\n{ne}\n").as_bytes());
-            if binary {
-                for x in [ty, ne as i32, 2] {
-                    o.extend_from_slice(&x.to_le_bytes());
-                }
-            }
-            for (i, e) in elems.iter().enumerate() {
-                if binary {
-                    for x in [i as i32 + 1, 1, 1] {
-                        o.extend_from_slice(&x.to_le_bytes());
-                    }
-                    for &v in e {
-                        o.extend_from_slice(&(v as i32 + 1).to_le_bytes());
-                    }
-                } else {
-                    let s: Vec<String> = e.iter().map(|v| (v + 1).to_string()).collect();
-                    o.extend_from_slice(
-                        format!("{} {ty} 2 1 1 {}\n", i + 1, s.join(" ")).as_bytes(),
-                    );
-                }
-            }
-            if binary {
-                o.push(b'\n');
-            }
-            o.extend_from_slice(b"$EndElements\n");
-        }
-        MshVersion::V41 => {
-            let size = |o: &mut Vec<u8>, x: u64| o.extend_from_slice(&x.to_le_bytes());
-            let int = |o: &mut Vec<u8>, x: i32| o.extend_from_slice(&x.to_le_bytes());
-            // $Entities: one entity of dimension `dim`, no bounding entities.
-            o.extend_from_slice(b"$Entities\n");
-            let counts: [u64; 4] = std::array::from_fn(|d| (d as i32 == dim) as u64);
-            if binary {
-                for c in counts {
-                    size(&mut o, c);
-                }
-                int(&mut o, 1);
-                for _ in 0..6 {
-                    o.extend_from_slice(&0f64.to_le_bytes());
-                }
-                size(&mut o, 0);
-                size(&mut o, 0);
-                o.push(b'\n');
-            } else {
-                o.extend_from_slice(
-                    format!(
-                        "{} {} {} {}\n1 0 0 0 0 0 0 0 0\n",
-                        counts[0], counts[1], counts[2], counts[3]
-                    )
-                    .as_bytes(),
-                );
-            }
-            o.extend_from_slice(b"$EndEntities\n$Nodes\n");
-            if binary {
-                for x in [1, np as u64, 1, np as u64] {
-                    size(&mut o, x);
-                }
-                for x in [dim, 1, 0] {
-                    int(&mut o, x);
-                }
-                size(&mut o, np as u64);
-                for i in 0..np {
-                    size(&mut o, i as u64 + 1);
-                }
-                for p in positions {
-                    for x in p {
-                        o.extend_from_slice(&x.to_le_bytes());
-                    }
-                }
-                o.push(b'\n');
-            } else {
-                o.extend_from_slice(format!("1 {np} 1 {np}\n{dim} 1 0 {np}\n").as_bytes());
-                for i in 0..np {
-                    o.extend_from_slice(format!("{}\n", i + 1).as_bytes());
-                }
-                for p in positions {
-                    o.extend_from_slice(format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]).as_bytes());
-                }
-            }
-            o.extend_from_slice(b"$EndNodes\n$Elements\n");
-            if binary {
-                for x in [1, ne as u64, 1, ne as u64] {
-                    size(&mut o, x);
-                }
-                for x in [dim, 1, ty] {
-                    int(&mut o, x);
-                }
-                size(&mut o, ne as u64);
-                for (i, e) in elems.iter().enumerate() {
-                    size(&mut o, i as u64 + 1);
-                    for &v in e {
-                        size(&mut o, v as u64 + 1);
-                    }
-                }
-                o.push(b'\n');
-            } else {
-                o.extend_from_slice(format!("1 {ne} 1 {ne}\n{dim} 1 {ty} {ne}\n").as_bytes());
-                for (i, e) in elems.iter().enumerate() {
-                    let s: Vec<String> = e.iter().map(|v| (v + 1).to_string()).collect();
-                    o.extend_from_slice(format!("{} {}\n", i + 1, s.join(" ")).as_bytes());
-                }
-            }
-            o.extend_from_slice(b"$EndElements\n");
-        }
+        MshVersion::V22 => msh_v22_body(&mut o, positions, &elems, ty, binary),
+        MshVersion::V41 => msh_v41_body(&mut o, positions, &elems, ty, dim, binary),
     }
     o
+}
+
+/// Format 2.2's `$Nodes` and `$Elements` (element type `ty`, one-based
+/// numbers).
+fn msh_v22_body(
+    o: &mut Vec<u8>,
+    positions: &[[f64; 3]],
+    elems: &[Vec<u32>],
+    ty: i32,
+    binary: bool,
+) {
+    let (np, ne) = (positions.len(), elems.len());
+    o.extend_from_slice(format!("$Nodes\n{np}\n").as_bytes());
+    for (i, p) in positions.iter().enumerate() {
+        if binary {
+            o.extend_from_slice(&(i as i32 + 1).to_le_bytes());
+            for x in p {
+                o.extend_from_slice(&x.to_le_bytes());
+            }
+        } else {
+            o.extend_from_slice(format!("{} {:e} {:e} {:e}\n", i + 1, p[0], p[1], p[2]).as_bytes());
+        }
+    }
+    if binary {
+        o.push(b'\n');
+    }
+    o.extend_from_slice(format!("$EndNodes\n$Elements\n{ne}\n").as_bytes());
+    if binary {
+        for x in [ty, ne as i32, 2] {
+            o.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    for (i, e) in elems.iter().enumerate() {
+        if binary {
+            for x in [i as i32 + 1, 1, 1] {
+                o.extend_from_slice(&x.to_le_bytes());
+            }
+            for &v in e {
+                o.extend_from_slice(&(v as i32 + 1).to_le_bytes());
+            }
+        } else {
+            let s: Vec<String> = e.iter().map(|v| (v + 1).to_string()).collect();
+            o.extend_from_slice(format!("{} {ty} 2 1 1 {}\n", i + 1, s.join(" ")).as_bytes());
+        }
+    }
+    if binary {
+        o.push(b'\n');
+    }
+    o.extend_from_slice(b"$EndElements\n");
+}
+
+/// Format 4.1's `$Entities` (one entity of dimension `dim`), `$Nodes` and
+/// `$Elements` (one block each).
+fn msh_v41_body(
+    o: &mut Vec<u8>,
+    positions: &[[f64; 3]],
+    elems: &[Vec<u32>],
+    ty: i32,
+    dim: i32,
+    binary: bool,
+) {
+    let (np, ne) = (positions.len(), elems.len());
+    let size = |o: &mut Vec<u8>, x: u64| o.extend_from_slice(&x.to_le_bytes());
+    let int = |o: &mut Vec<u8>, x: i32| o.extend_from_slice(&x.to_le_bytes());
+    // $Entities: one entity of dimension `dim`, no bounding entities.
+    o.extend_from_slice(b"$Entities\n");
+    let counts: [u64; 4] = std::array::from_fn(|d| (d as i32 == dim) as u64);
+    if binary {
+        for c in counts {
+            size(o, c);
+        }
+        int(o, 1);
+        for _ in 0..6 {
+            o.extend_from_slice(&0f64.to_le_bytes());
+        }
+        size(o, 0);
+        size(o, 0);
+        o.push(b'\n');
+    } else {
+        o.extend_from_slice(
+            format!(
+                "{} {} {} {}\n1 0 0 0 0 0 0 0 0\n",
+                counts[0], counts[1], counts[2], counts[3]
+            )
+            .as_bytes(),
+        );
+    }
+    o.extend_from_slice(b"$EndEntities\n$Nodes\n");
+    if binary {
+        for x in [1, np as u64, 1, np as u64] {
+            size(o, x);
+        }
+        for x in [dim, 1, 0] {
+            int(o, x);
+        }
+        size(o, np as u64);
+        for i in 0..np {
+            size(o, i as u64 + 1);
+        }
+        for p in positions {
+            for x in p {
+                o.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        o.push(b'\n');
+    } else {
+        o.extend_from_slice(format!("1 {np} 1 {np}\n{dim} 1 0 {np}\n").as_bytes());
+        for i in 0..np {
+            o.extend_from_slice(format!("{}\n", i + 1).as_bytes());
+        }
+        for p in positions {
+            o.extend_from_slice(format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]).as_bytes());
+        }
+    }
+    o.extend_from_slice(b"$EndNodes\n$Elements\n");
+    if binary {
+        for x in [1, ne as u64, 1, ne as u64] {
+            size(o, x);
+        }
+        for x in [dim, 1, ty] {
+            int(o, x);
+        }
+        size(o, ne as u64);
+        for (i, e) in elems.iter().enumerate() {
+            size(o, i as u64 + 1);
+            for &v in e {
+                size(o, v as u64 + 1);
+            }
+        }
+        o.push(b'\n');
+    } else {
+        o.extend_from_slice(format!("1 {ne} 1 {ne}\n{dim} 1 {ty} {ne}\n").as_bytes());
+        for (i, e) in elems.iter().enumerate() {
+            let s: Vec<String> = e.iter().map(|v| (v + 1).to_string()).collect();
+            o.extend_from_slice(format!("{} {}\n", i + 1, s.join(" ")).as_bytes());
+        }
+    }
+    o.extend_from_slice(b"$EndElements\n");
 }

@@ -8,8 +8,8 @@ use crate::scenario::extent;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use hapticell_mesh::{
-    BoundaryRule, ClosedSurface, Mesh, TetRule, Units, VoxelizeOptions, read_path, save_model,
-    voxelize_mesh_with_progress, write_vtu,
+    BoundaryRule, ClosedSurface, Mesh, TetRule, Units, VoxelModel, VoxelizeOptions, read_path,
+    save_model, voxelize_mesh_with_progress, write_vtu,
 };
 
 /// How a cube is kept for a tetrahedral mesh.
@@ -94,7 +94,8 @@ fn refuse_existing(path: &Path, force: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs `hapticell mesh`.
+/// Runs `hapticell mesh`: read the mesh, voxelize it, embed the surface,
+/// assign the region's material, write the model, report.
 pub fn run(args: MeshArgs) -> anyhow::Result<()> {
     if !(args.spacing.is_finite() && args.spacing > 0.0) {
         bail!(
@@ -105,25 +106,7 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         refuse_existing(out, args.force)?;
     }
-    let opts = VoxelizeOptions {
-        tet_rule: match args.rule {
-            RuleArg::Center => TetRule::CenterInTet,
-            RuleArg::Fraction => TetRule::VolumeFraction {
-                threshold: args.fraction,
-                samples: args.samples,
-            },
-        },
-        boundary_rule: match args.boundary {
-            BoundaryArg::Center => BoundaryRule::CenterInside,
-            BoundaryArg::All => BoundaryRule::AllTouched,
-        },
-        keep_islands: args.keep_islands,
-    };
     let mesh = read_path(&args.input, args.units)?;
-    let (nverts, nelems) = match &mesh {
-        Mesh::Tet(t) => (t.positions.len(), t.tets.len()),
-        Mesh::Surface(s) => (s.positions.len(), s.triangles.len()),
-    };
     let extent_m = mesh.bbox().map(|b| b.extent());
     if let Some(e) = extent_m {
         // What the user is about to voxelize, before it takes time or
@@ -137,6 +120,56 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         }
         extent::check_fits(e, args.spacing, args.units).map_err(anyhow::Error::msg)?;
     }
+    let mut model = voxelize(&mesh, &args)?;
+    let region_cubes = embed_and_assign(&mut model, &mesh, &args)?;
+    if let Some(out) = &args.out {
+        // Checked again: the file may have appeared while we worked.
+        refuse_existing(out, args.force)?;
+        save_model(out, &model)?;
+    }
+    if let Some(vtk) = &args.vtk {
+        write_vtu(vtk, &model)?;
+    }
+    notes(&model, &mesh);
+    let (cells, nodes) = (model.active_count(), model.cell_count());
+    if args.json {
+        let v = serde_json::json!({
+            "cells": cells,
+            "nodes": nodes,
+            "model_volume": model.model_volume_m3(),
+            "input_volume": model.input_volume_m3,
+            "spacing": model.spacing_m,
+            "extent_m": extent_m,
+            "units": args.units.name(),
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    report(&args, &mesh, &model, extent_m, region_cubes);
+    Ok(())
+}
+
+/// The voxelizer's options from the command line.
+fn voxel_options(args: &MeshArgs) -> VoxelizeOptions {
+    VoxelizeOptions {
+        tet_rule: match args.rule {
+            RuleArg::Center => TetRule::CenterInTet,
+            RuleArg::Fraction => TetRule::VolumeFraction {
+                threshold: args.fraction,
+                samples: args.samples,
+            },
+        },
+        boundary_rule: match args.boundary {
+            BoundaryArg::Center => BoundaryRule::CenterInside,
+            BoundaryArg::All => BoundaryRule::AllTouched,
+        },
+        keep_islands: args.keep_islands,
+    }
+}
+
+/// Voxelizes `mesh` with a progress bar on standard error.
+fn voxelize(mesh: &Mesh, args: &MeshArgs) -> anyhow::Result<VoxelModel> {
+    let opts = voxel_options(args);
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(1000),
         indicatif::ProgressDrawTarget::stderr(),
@@ -145,11 +178,21 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         indicatif::ProgressStyle::with_template("voxelizing {bar:40} {percent}% {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut model = voxelize_mesh_with_progress(&mesh, args.spacing, &opts, &mut |f| {
+    let model = voxelize_mesh_with_progress(mesh, args.spacing, &opts, &mut |f| {
         bar.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64)
     })
     .with_context(|| format!("voxelizing {}", args.input.display()))?;
     bar.finish_and_clear();
+    Ok(model)
+}
+
+/// Embeds the drawn surface (`--surface`, or the mesh's own) and gives the
+/// `--region`'s cubes material 1; returns how many there were.
+fn embed_and_assign(
+    model: &mut VoxelModel,
+    mesh: &Mesh,
+    args: &MeshArgs,
+) -> anyhow::Result<Option<usize>> {
     let surface = match &args.surface {
         Some(p) => match read_path(p, args.units)? {
             Mesh::Surface(s) => s,
@@ -175,16 +218,11 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
         }
         region_cubes = Some(n);
     }
-    let cells = model.active_count();
-    let nodes = model.cell_count();
-    if let Some(out) = &args.out {
-        // Checked again: the file may have appeared while we worked.
-        refuse_existing(out, args.force)?;
-        save_model(out, &model)?;
-    }
-    if let Some(vtk) = &args.vtk {
-        write_vtu(vtk, &model)?;
-    }
+    Ok(region_cubes)
+}
+
+/// Warnings about the model: its volume against the input's, islands.
+fn notes(model: &VoxelModel, mesh: &Mesh) {
     let volume = extent::volume_warning(
         model.model_volume_m3(),
         model.input_volume_m3,
@@ -206,19 +244,21 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
             }
         );
     }
-    if args.json {
-        let v = serde_json::json!({
-            "cells": cells,
-            "nodes": nodes,
-            "model_volume": model.model_volume_m3(),
-            "input_volume": model.input_volume_m3,
-            "spacing": model.spacing_m,
-            "extent_m": extent_m,
-            "units": args.units.name(),
-        });
-        println!("{v}");
-        return Ok(());
-    }
+}
+
+/// The report on standard output.
+fn report(
+    args: &MeshArgs,
+    mesh: &Mesh,
+    model: &VoxelModel,
+    extent_m: Option<[f64; 3]>,
+    region_cubes: Option<usize>,
+) {
+    let (cells, nodes) = (model.active_count(), model.cell_count());
+    let (nverts, nelems) = match mesh {
+        Mesh::Tet(t) => (t.positions.len(), t.tets.len()),
+        Mesh::Surface(s) => (s.positions.len(), s.triangles.len()),
+    };
     let c = model.cubes;
     println!(
         "input:        {} ({} mesh, {} vertices, {} {}; units {})",
@@ -264,5 +304,4 @@ pub fn run(args: MeshArgs) -> anyhow::Result<()> {
     if let Some(vtk) = &args.vtk {
         println!("wrote:        {}", vtk.display());
     }
-    Ok(())
 }

@@ -286,6 +286,29 @@ fn read_v1(c: &mut Cursor) -> Result<Mesh, MeshError> {
 }
 
 fn read_v2(c: &mut Cursor, binary: bool, le: bool) -> Result<Mesh, MeshError> {
+    read_sections(c, binary, |c, name, acc| {
+        Ok(match name {
+            "Nodes" => {
+                v2_nodes(c, acc, binary, le)?;
+                true
+            }
+            "Elements" => {
+                v2_elements(c, acc, binary, le)?;
+                true
+            }
+            _ => false,
+        })
+    })
+}
+
+/// The `$Section`s of a format 2.2 or 4.1 file to its end: `section`
+/// reads the ones it knows (returning `true`), the others are skipped.
+/// A file without `$Nodes` is an error.
+fn read_sections(
+    c: &mut Cursor,
+    binary: bool,
+    mut section: impl FnMut(&mut Cursor, &str, &mut Acc) -> Result<bool, MeshError>,
+) -> Result<Mesh, MeshError> {
     let mut acc = Acc::default();
     let mut seen_nodes = false;
     loop {
@@ -297,110 +320,10 @@ fn read_v2(c: &mut Cursor, binary: bool, le: bool) -> Result<Mesh, MeshError> {
         let Some(name) = head.strip_prefix('$') else {
             return Err(c.err(format!("expected a `$Section`, found `{}`", clip(head))));
         };
-        match name {
-            "Nodes" => {
-                seen_nodes = true;
-                let n: u64 = c
-                    .text_line("the node count")?
-                    .parse()
-                    .map_err(|_| c.err("bad node count"))?;
-                if binary {
-                    c.set_binary(true);
-                    let n = c.check_room(n, 28, "nodes")?;
-                    acc.positions.reserve(n);
-                    for _ in 0..n {
-                        let tag = c.i32(le, "a node tag")?;
-                        let p = [
-                            c.f64_bin(le, "x")?,
-                            c.f64_bin(le, "y")?,
-                            c.f64_bin(le, "z")?,
-                        ];
-                        acc.node(c, tag as u64, p)?;
-                    }
-                    c.set_binary(false);
-                } else {
-                    acc.positions.reserve(capped(n, c.remaining(), 8));
-                    for k in 0..n {
-                        let tag: u64 = c.parse(&format!("node {} of {n}", k + 1))?;
-                        let p = [c.f64("x")?, c.f64("y")?, c.f64("z")?];
-                        acc.node(c, tag, p)?;
-                    }
-                }
-                expect_end(c, "Nodes", binary)?;
-            }
-            "Elements" => {
-                let m: u64 = c
-                    .text_line("the element count")?
-                    .parse()
-                    .map_err(|_| c.err("bad element count"))?;
-                let mut nodes = Vec::new();
-                if binary {
-                    c.set_binary(true);
-                    let mut read = 0u64;
-                    while read < m {
-                        let ty = c.i32(le, "an element type")? as i64;
-                        let count = c.i32(le, "an element count")?;
-                        let ntags = c.i32(le, "a tag count")?;
-                        if count <= 0 || !(0..=1000).contains(&ntags) {
-                            return Err(c.err(format!(
-                                "bad element block header ({ty}, {count}, {ntags})"
-                            )));
-                        }
-                        let nn = nodes_per_type(ty)
-                            .ok_or_else(|| c.err(format!("unknown element type {ty}")))?;
-                        let per = 4 * (1 + ntags as usize + nn);
-                        c.check_room(count as u64, per, "elements")?;
-                        for _ in 0..count {
-                            let _id = c.i32(le, "an element id")?;
-                            for _ in 0..ntags {
-                                c.i32(le, "a tag")?;
-                            }
-                            nodes.clear();
-                            for _ in 0..nn {
-                                nodes.push(c.i32(le, "a node")? as i64 as u64);
-                            }
-                            acc.element(c, ty, &nodes)?;
-                        }
-                        read += count as u64;
-                    }
-                    c.set_binary(false);
-                } else {
-                    for k in 0..m {
-                        let l = c.text_line(&format!("element {} of {m}", k + 1))?;
-                        let mut toks = l.split_whitespace().map(|t| t.parse::<i64>());
-                        let mut next = |what: &str| -> Result<i64, MeshError> {
-                            match toks.next() {
-                                Some(Ok(v)) => Ok(v),
-                                _ => {
-                                    Err(c.err(format!("element line lacks {what}: `{}`", clip(l))))
-                                }
-                            }
-                        };
-                        let _id = next("an id")?;
-                        let ty = next("a type")?;
-                        let ntags = next("a tag count")?;
-                        if !(0..=1000).contains(&ntags) {
-                            return Err(c.err(format!("bad tag count {ntags}")));
-                        }
-                        for _ in 0..ntags {
-                            next("a tag")?;
-                        }
-                        nodes.clear();
-                        for t in toks.by_ref() {
-                            match t {
-                                Ok(v) if v > 0 => nodes.push(v as u64),
-                                _ => return Err(c.err(format!("bad node number in `{}`", clip(l)))),
-                            }
-                        }
-                        acc.element(c, ty, &nodes)?;
-                    }
-                }
-                expect_end(c, "Elements", binary)?;
-            }
-            other => {
-                let other = other.to_string();
-                skip_section(c, &other, binary && other != "PhysicalNames")?
-            }
+        let name = name.to_string();
+        seen_nodes |= name == "Nodes";
+        if !section(c, &name, &mut acc)? {
+            skip_section(c, &name, binary && name != "PhysicalNames")?;
         }
     }
     if !seen_nodes {
@@ -409,161 +332,288 @@ fn read_v2(c: &mut Cursor, binary: bool, le: bool) -> Result<Mesh, MeshError> {
     acc.finish()
 }
 
+/// Format 2.2's `$Nodes`: a count, then tagged coordinates.
+fn v2_nodes(c: &mut Cursor, acc: &mut Acc, binary: bool, le: bool) -> Result<(), MeshError> {
+    let n: u64 = c
+        .text_line("the node count")?
+        .parse()
+        .map_err(|_| c.err("bad node count"))?;
+    if binary {
+        c.set_binary(true);
+        let n = c.check_room(n, 28, "nodes")?;
+        acc.positions.reserve(n);
+        for _ in 0..n {
+            let tag = c.i32(le, "a node tag")?;
+            let p = [
+                c.f64_bin(le, "x")?,
+                c.f64_bin(le, "y")?,
+                c.f64_bin(le, "z")?,
+            ];
+            acc.node(c, tag as u64, p)?;
+        }
+        c.set_binary(false);
+    } else {
+        acc.positions.reserve(capped(n, c.remaining(), 8));
+        for k in 0..n {
+            let tag: u64 = c.parse(&format!("node {} of {n}", k + 1))?;
+            let p = [c.f64("x")?, c.f64("y")?, c.f64("z")?];
+            acc.node(c, tag, p)?;
+        }
+    }
+    expect_end(c, "Nodes", binary)?;
+    Ok(())
+}
+
+/// Format 2.2's `$Elements`: a count, then blocks (binary) or lines (text)
+/// of tagged elements.
+fn v2_elements(c: &mut Cursor, acc: &mut Acc, binary: bool, le: bool) -> Result<(), MeshError> {
+    let m: u64 = c
+        .text_line("the element count")?
+        .parse()
+        .map_err(|_| c.err("bad element count"))?;
+    let mut nodes = Vec::new();
+    if binary {
+        c.set_binary(true);
+        let mut read = 0u64;
+        while read < m {
+            let ty = c.i32(le, "an element type")? as i64;
+            let count = c.i32(le, "an element count")?;
+            let ntags = c.i32(le, "a tag count")?;
+            if count <= 0 || !(0..=1000).contains(&ntags) {
+                return Err(c.err(format!("bad element block header ({ty}, {count}, {ntags})")));
+            }
+            let nn =
+                nodes_per_type(ty).ok_or_else(|| c.err(format!("unknown element type {ty}")))?;
+            let per = 4 * (1 + ntags as usize + nn);
+            c.check_room(count as u64, per, "elements")?;
+            for _ in 0..count {
+                let _id = c.i32(le, "an element id")?;
+                for _ in 0..ntags {
+                    c.i32(le, "a tag")?;
+                }
+                nodes.clear();
+                for _ in 0..nn {
+                    nodes.push(c.i32(le, "a node")? as i64 as u64);
+                }
+                acc.element(c, ty, &nodes)?;
+            }
+            read += count as u64;
+        }
+        c.set_binary(false);
+    } else {
+        for k in 0..m {
+            let l = c.text_line(&format!("element {} of {m}", k + 1))?;
+            let mut toks = l.split_whitespace().map(|t| t.parse::<i64>());
+            let mut next = |what: &str| -> Result<i64, MeshError> {
+                match toks.next() {
+                    Some(Ok(v)) => Ok(v),
+                    _ => Err(c.err(format!("element line lacks {what}: `{}`", clip(l)))),
+                }
+            };
+            let _id = next("an id")?;
+            let ty = next("a type")?;
+            let ntags = next("a tag count")?;
+            if !(0..=1000).contains(&ntags) {
+                return Err(c.err(format!("bad tag count {ntags}")));
+            }
+            for _ in 0..ntags {
+                next("a tag")?;
+            }
+            nodes.clear();
+            for t in toks.by_ref() {
+                match t {
+                    Ok(v) if v > 0 => nodes.push(v as u64),
+                    _ => return Err(c.err(format!("bad node number in `{}`", clip(l)))),
+                }
+            }
+            acc.element(c, ty, &nodes)?;
+        }
+    }
+    expect_end(c, "Elements", binary)?;
+    Ok(())
+}
+
 fn read_v41(c: &mut Cursor, binary: bool, le: bool, size_t: usize) -> Result<Mesh, MeshError> {
-    let mut acc = Acc::default();
-    let mut seen_nodes = false;
-    // size_t readers.
-    let read_size = |c: &mut Cursor| -> Result<u64, MeshError> {
-        if binary {
-            if size_t == 8 {
-                c.u64(le, "a count")
+    let f = V41 { binary, le, size_t };
+    read_sections(c, binary, |c, name, acc| {
+        Ok(match name {
+            "Entities" if binary => {
+                f.entities(c)?;
+                true
+            }
+            "Nodes" => {
+                f.nodes(c, acc)?;
+                true
+            }
+            "Elements" => {
+                f.elements(c, acc)?;
+                true
+            }
+            _ => false,
+        })
+    })
+}
+
+/// The encoding of a format 4.1 file: its sections' readers.
+#[derive(Debug, Clone, Copy)]
+struct V41 {
+    binary: bool,
+    /// Little-endian (binary files).
+    le: bool,
+    /// Bytes of a `size_t` (binary files).
+    size_t: usize,
+}
+
+impl V41 {
+    /// A count (`size_t`).
+    fn size(&self, c: &mut Cursor) -> Result<u64, MeshError> {
+        if self.binary {
+            if self.size_t == 8 {
+                c.u64(self.le, "a count")
             } else {
-                Ok(c.i32(le, "a count")? as u32 as u64)
+                Ok(c.i32(self.le, "a count")? as u32 as u64)
             }
         } else {
             c.parse::<u64>("a count")
         }
-    };
-    let read_int = |c: &mut Cursor| -> Result<i64, MeshError> {
-        if binary {
-            Ok(c.i32(le, "an integer")? as i64)
+    }
+
+    /// An `int`.
+    fn int(&self, c: &mut Cursor) -> Result<i64, MeshError> {
+        if self.binary {
+            Ok(c.i32(self.le, "an integer")? as i64)
         } else {
             c.parse::<i64>("an integer")
         }
-    };
-    let read_f = |c: &mut Cursor| -> Result<f64, MeshError> {
-        if binary {
-            c.f64_bin(le, "a coordinate")
+    }
+
+    /// A coordinate (`double`).
+    fn float(&self, c: &mut Cursor) -> Result<f64, MeshError> {
+        if self.binary {
+            c.f64_bin(self.le, "a coordinate")
         } else {
             c.f64("a coordinate")
         }
-    };
-    loop {
-        c.skip_ws();
-        if c.at_end() {
-            break;
-        }
-        let head = c.text_line("a section")?;
-        let Some(name) = head.strip_prefix('$') else {
-            return Err(c.err(format!("expected a `$Section`, found `{}`", clip(head))));
-        };
-        match name {
-            "Entities" if binary => {
-                c.set_binary(true);
-                let counts = [read_size(c)?, read_size(c)?, read_size(c)?, read_size(c)?];
-                for (dim, &n) in counts.iter().enumerate() {
-                    c.check_room(n, 4 + 8 * 3 + size_t, "entities")?;
-                    for _ in 0..n {
-                        read_int(c)?;
-                        let nf = if dim == 0 { 3 } else { 6 };
-                        for _ in 0..nf {
-                            read_f(c)?;
-                        }
-                        let np = read_size(c)?;
-                        c.check_room(np, 4, "physical tags")?;
-                        for _ in 0..np {
-                            read_int(c)?;
-                        }
-                        if dim > 0 {
-                            let nb = read_size(c)?;
-                            c.check_room(nb, 4, "bounding entities")?;
-                            for _ in 0..nb {
-                                read_int(c)?;
-                            }
-                        }
+    }
+
+    /// `$Entities` of a binary file, read past (a text one is skipped by
+    /// lines).
+    fn entities(&self, c: &mut Cursor) -> Result<(), MeshError> {
+        c.set_binary(true);
+        let counts = [self.size(c)?, self.size(c)?, self.size(c)?, self.size(c)?];
+        for (dim, &n) in counts.iter().enumerate() {
+            c.check_room(n, 4 + 8 * 3 + self.size_t, "entities")?;
+            for _ in 0..n {
+                self.int(c)?;
+                let nf = if dim == 0 { 3 } else { 6 };
+                for _ in 0..nf {
+                    self.float(c)?;
+                }
+                let np = self.size(c)?;
+                c.check_room(np, 4, "physical tags")?;
+                for _ in 0..np {
+                    self.int(c)?;
+                }
+                if dim > 0 {
+                    let nb = self.size(c)?;
+                    c.check_room(nb, 4, "bounding entities")?;
+                    for _ in 0..nb {
+                        self.int(c)?;
                     }
                 }
-                c.set_binary(false);
-                expect_end(c, "Entities", binary)?;
-            }
-            "Nodes" => {
-                seen_nodes = true;
-                c.set_binary(binary);
-                let blocks = read_size(c)?;
-                let total = read_size(c)?;
-                let _min = read_size(c)?;
-                let _max = read_size(c)?;
-                acc.positions
-                    .reserve(capped(total, c.remaining(), if binary { 32 } else { 8 }));
-                let mut tags: Vec<u64> = Vec::new();
-                for _ in 0..blocks {
-                    let dim = read_int(c)?;
-                    let _ent = read_int(c)?;
-                    let parametric = read_int(c)?;
-                    let n = read_size(c)?;
-                    if !(0..=3).contains(&dim) {
-                        return Err(c.err(format!("bad entity dimension {dim}")));
-                    }
-                    let extra = if parametric != 0 { dim as usize } else { 0 };
-                    if binary {
-                        c.check_room(n, size_t + 8 * (3 + extra), "nodes")?;
-                    }
-                    tags.clear();
-                    tags.reserve(capped(n, c.remaining(), 2));
-                    for _ in 0..n {
-                        tags.push(read_size(c)?);
-                    }
-                    for &tag in &tags {
-                        let p = [read_f(c)?, read_f(c)?, read_f(c)?];
-                        for _ in 0..extra {
-                            read_f(c)?;
-                        }
-                        acc.node(c, tag, p)?;
-                    }
-                }
-                c.set_binary(false);
-                expect_end(c, "Nodes", binary)?;
-            }
-            "Elements" => {
-                c.set_binary(binary);
-                let blocks = read_size(c)?;
-                let _total = read_size(c)?;
-                let _min = read_size(c)?;
-                let _max = read_size(c)?;
-                let mut nodes = Vec::new();
-                for _ in 0..blocks {
-                    let _dim = read_int(c)?;
-                    let _ent = read_int(c)?;
-                    let ty = read_int(c)?;
-                    let n = read_size(c)?;
-                    let nn = nodes_per_type(ty);
-                    if binary {
-                        let nn = nn.ok_or_else(|| c.err(format!("unknown element type {ty}")))?;
-                        c.check_room(n, size_t * (1 + nn), "elements")?;
-                        for _ in 0..n {
-                            let _tag = read_size(c)?;
-                            nodes.clear();
-                            for _ in 0..nn {
-                                nodes.push(read_size(c)?);
-                            }
-                            acc.element(c, ty, &nodes)?;
-                        }
-                    } else {
-                        for k in 0..n {
-                            let l = c.text_line(&format!("element {} of block", k + 1))?;
-                            let mut toks = l.split_whitespace();
-                            let _tag = toks.next();
-                            nodes.clear();
-                            for t in toks {
-                                nodes.push(t.parse::<u64>().map_err(|_| {
-                                    c.err(format!("bad node number in `{}`", clip(l)))
-                                })?);
-                            }
-                            acc.element(c, ty, &nodes)?;
-                        }
-                    }
-                }
-                c.set_binary(false);
-                expect_end(c, "Elements", binary)?;
-            }
-            other => {
-                let other = other.to_string();
-                skip_section(c, &other, binary && other != "PhysicalNames")?
             }
         }
+        c.set_binary(false);
+        expect_end(c, "Entities", self.binary)?;
+        Ok(())
     }
-    if !seen_nodes {
-        return Err(c.err("no `$Nodes` section"));
+
+    /// `$Nodes`: blocks of tags, then coordinates (m, before units).
+    fn nodes(&self, c: &mut Cursor, acc: &mut Acc) -> Result<(), MeshError> {
+        c.set_binary(self.binary);
+        let blocks = self.size(c)?;
+        let total = self.size(c)?;
+        let _min = self.size(c)?;
+        let _max = self.size(c)?;
+        acc.positions.reserve(capped(
+            total,
+            c.remaining(),
+            if self.binary { 32 } else { 8 },
+        ));
+        let mut tags: Vec<u64> = Vec::new();
+        for _ in 0..blocks {
+            let dim = self.int(c)?;
+            let _ent = self.int(c)?;
+            let parametric = self.int(c)?;
+            let n = self.size(c)?;
+            if !(0..=3).contains(&dim) {
+                return Err(c.err(format!("bad entity dimension {dim}")));
+            }
+            let extra = if parametric != 0 { dim as usize } else { 0 };
+            if self.binary {
+                c.check_room(n, self.size_t + 8 * (3 + extra), "nodes")?;
+            }
+            tags.clear();
+            tags.reserve(capped(n, c.remaining(), 2));
+            for _ in 0..n {
+                tags.push(self.size(c)?);
+            }
+            for &tag in &tags {
+                let p = [self.float(c)?, self.float(c)?, self.float(c)?];
+                for _ in 0..extra {
+                    self.float(c)?;
+                }
+                acc.node(c, tag, p)?;
+            }
+        }
+        c.set_binary(false);
+        expect_end(c, "Nodes", self.binary)?;
+        Ok(())
     }
-    acc.finish()
+
+    /// `$Elements`: blocks of one element type each.
+    fn elements(&self, c: &mut Cursor, acc: &mut Acc) -> Result<(), MeshError> {
+        c.set_binary(self.binary);
+        let blocks = self.size(c)?;
+        let _total = self.size(c)?;
+        let _min = self.size(c)?;
+        let _max = self.size(c)?;
+        let mut nodes = Vec::new();
+        for _ in 0..blocks {
+            let _dim = self.int(c)?;
+            let _ent = self.int(c)?;
+            let ty = self.int(c)?;
+            let n = self.size(c)?;
+            let nn = nodes_per_type(ty);
+            if self.binary {
+                let nn = nn.ok_or_else(|| c.err(format!("unknown element type {ty}")))?;
+                c.check_room(n, self.size_t * (1 + nn), "elements")?;
+                for _ in 0..n {
+                    let _tag = self.size(c)?;
+                    nodes.clear();
+                    for _ in 0..nn {
+                        nodes.push(self.size(c)?);
+                    }
+                    acc.element(c, ty, &nodes)?;
+                }
+            } else {
+                for k in 0..n {
+                    let l = c.text_line(&format!("element {} of block", k + 1))?;
+                    let mut toks = l.split_whitespace();
+                    let _tag = toks.next();
+                    nodes.clear();
+                    for t in toks {
+                        nodes.push(
+                            t.parse::<u64>()
+                                .map_err(|_| c.err(format!("bad node number in `{}`", clip(l))))?,
+                        );
+                    }
+                    acc.element(c, ty, &nodes)?;
+                }
+            }
+        }
+        c.set_binary(false);
+        expect_end(c, "Elements", self.binary)?;
+        Ok(())
+    }
 }

@@ -154,6 +154,41 @@ fn to_u32(
 /// Reads a legacy VTK file held in memory.
 pub fn read_vtk(data: &[u8]) -> Result<Mesh, MeshError> {
     let mut c = Cursor::new(data, "vtk");
+    let (binary, kind) = header(&mut c)?;
+    let mut s = read_sections(&mut c, binary)?;
+    let positions = s.points.take().ok_or_else(|| c.err("no POINTS section"))?;
+    let np = positions.len();
+    if kind == "UNSTRUCTURED_GRID" {
+        let types = s
+            .cell_types
+            .take()
+            .ok_or_else(|| c.err("CELLS without CELL_TYPES"))?;
+        let (tets, tris) = grid_cells(&c, &s.cells, &types, np)?;
+        if !tets.is_empty() {
+            let m = TetMesh { positions, tets };
+            m.validate()?;
+            return Ok(Mesh::Tet(m));
+        }
+        s.polys = tris
+            .into_iter()
+            .map(|t| t.iter().map(|&v| v as i64).collect())
+            .collect();
+    }
+    let triangles = triangulate(&c, &s.polys, &s.strips, np)?;
+    if triangles.is_empty() {
+        return Err(MeshError::NoElements("tetrahedra or triangles"));
+    }
+    let m = TriMesh {
+        positions,
+        triangles,
+    };
+    m.validate()?;
+    Ok(Mesh::Surface(m))
+}
+
+/// The header: the magic line, the title, the encoding (`true`: binary)
+/// and the dataset type (upper case).
+fn header(c: &mut Cursor) -> Result<(bool, String), MeshError> {
     let head = c.text_line("the `# vtk DataFile` header")?;
     if !head.to_ascii_lowercase().starts_with("# vtk datafile") {
         return Err(c.err(format!(
@@ -184,31 +219,43 @@ pub fn read_vtk(data: &[u8]) -> Result<Mesh, MeshError> {
         )));
     }
     c.skip_line();
-    let mut points: Option<Vec<[f64; 3]>> = None;
-    let mut cells: Vec<Vec<i64>> = Vec::new();
-    let mut cell_types: Option<Vec<i64>> = None;
-    let mut polys: Vec<Vec<i64>> = Vec::new();
-    let mut strips: Vec<Vec<i64>> = Vec::new();
+    Ok((binary, kind))
+}
+
+/// A legacy VTK file's sections as read.
+#[derive(Default)]
+struct Sections {
+    points: Option<Vec<[f64; 3]>>,
+    cells: Vec<Vec<i64>>,
+    cell_types: Option<Vec<i64>>,
+    polys: Vec<Vec<i64>>,
+    strips: Vec<Vec<i64>>,
+}
+
+/// The geometry sections, up to the first data section (`POINT_DATA`,
+/// `CELL_DATA`, `FIELD`) or the end.
+fn read_sections(c: &mut Cursor, binary: bool) -> Result<Sections, MeshError> {
+    let mut s = Sections::default();
     while let Some(tok) = c.token() {
         let kw = String::from_utf8_lossy(tok).to_ascii_uppercase();
         match kw.as_str() {
             "POINTS" => {
-                let n = count_arg(&mut c, "the point count")?;
+                let n = count_arg(c, "the point count")?;
                 let ty = c.word("the point type")?.to_string();
                 c.skip_line();
-                let v = read_values(&mut c, n.saturating_mul(3), &ty, binary, "points")?;
-                points = Some(v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect());
+                let v = read_values(c, n.saturating_mul(3), &ty, binary, "points")?;
+                s.points = Some(v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect());
             }
-            "CELLS" => cells = read_cells(&mut c, binary, "CELLS")?,
-            "POLYGONS" => polys = read_cells(&mut c, binary, "POLYGONS")?,
-            "TRIANGLE_STRIPS" => strips = read_cells(&mut c, binary, "TRIANGLE_STRIPS")?,
+            "CELLS" => s.cells = read_cells(c, binary, "CELLS")?,
+            "POLYGONS" => s.polys = read_cells(c, binary, "POLYGONS")?,
+            "TRIANGLE_STRIPS" => s.strips = read_cells(c, binary, "TRIANGLE_STRIPS")?,
             "VERTICES" | "LINES" => {
-                let _ = read_cells(&mut c, binary, &kw)?;
+                let _ = read_cells(c, binary, &kw)?;
             }
             "CELL_TYPES" => {
-                let n = count_arg(&mut c, "the cell type count")?;
+                let n = count_arg(c, "the cell type count")?;
                 c.skip_line();
-                cell_types = Some(read_indices(&mut c, n, "int", binary, "cell types")?);
+                s.cell_types = Some(read_indices(c, n, "int", binary, "cell types")?);
             }
             "METADATA" => {
                 // Until an empty line.
@@ -228,85 +275,85 @@ pub fn read_vtk(data: &[u8]) -> Result<Mesh, MeshError> {
             }
         }
     }
-    let positions = points.ok_or_else(|| c.err("no POINTS section"))?;
-    let np = positions.len();
-    if kind == "UNSTRUCTURED_GRID" {
-        let types = cell_types.ok_or_else(|| c.err("CELLS without CELL_TYPES"))?;
-        if types.len() != cells.len() {
-            return Err(c.err(format!(
-                "{} cells but {} cell types",
-                cells.len(),
-                types.len()
-            )));
-        }
-        let mut tets = Vec::new();
-        let mut tris = Vec::new();
-        for (i, (cell, &ty)) in cells.iter().zip(&types).enumerate() {
-            match ty {
-                10 | 24 if cell.len() >= 4 => {
-                    let mut t = [0u32; 4];
-                    for k in 0..4 {
-                        t[k] = to_u32(&c, cell[k], np, "tetrahedron", i)?;
-                    }
-                    tets.push(t);
-                }
-                5 | 22 if cell.len() >= 3 => {
-                    let mut t = [0u32; 3];
-                    for k in 0..3 {
-                        t[k] = to_u32(&c, cell[k], np, "triangle", i)?;
-                    }
-                    tris.push(t);
-                }
-                10 | 24 | 5 | 22 => {
-                    return Err(c.err(format!(
-                        "cell {i} of type {ty} has only {} vertices",
-                        cell.len()
-                    )));
-                }
-                _ => {}
-            }
-        }
-        if !tets.is_empty() {
-            let m = TetMesh { positions, tets };
-            m.validate()?;
-            return Ok(Mesh::Tet(m));
-        }
-        polys = tris
-            .into_iter()
-            .map(|t| t.iter().map(|&v| v as i64).collect())
-            .collect();
+    Ok(s)
+}
+
+/// An unstructured grid's tetrahedra and triangles (of VTK cell types 10
+/// and 24, 5 and 22); other cell types are left out.
+#[allow(clippy::type_complexity)]
+fn grid_cells(
+    c: &Cursor,
+    cells: &[Vec<i64>],
+    types: &[i64],
+    np: usize,
+) -> Result<(Vec<[u32; 4]>, Vec<[u32; 3]>), MeshError> {
+    if types.len() != cells.len() {
+        return Err(c.err(format!(
+            "{} cells but {} cell types",
+            cells.len(),
+            types.len()
+        )));
     }
+    let mut tets = Vec::new();
+    let mut tris = Vec::new();
+    for (i, (cell, &ty)) in cells.iter().zip(types).enumerate() {
+        match ty {
+            10 | 24 if cell.len() >= 4 => {
+                let mut t = [0u32; 4];
+                for k in 0..4 {
+                    t[k] = to_u32(c, cell[k], np, "tetrahedron", i)?;
+                }
+                tets.push(t);
+            }
+            5 | 22 if cell.len() >= 3 => {
+                let mut t = [0u32; 3];
+                for k in 0..3 {
+                    t[k] = to_u32(c, cell[k], np, "triangle", i)?;
+                }
+                tris.push(t);
+            }
+            10 | 24 | 5 | 22 => {
+                return Err(c.err(format!(
+                    "cell {i} of type {ty} has only {} vertices",
+                    cell.len()
+                )));
+            }
+            _ => {}
+        }
+    }
+    Ok((tets, tris))
+}
+
+/// Polygons (fans) and triangle strips as triangles.
+fn triangulate(
+    c: &Cursor,
+    polys: &[Vec<i64>],
+    strips: &[Vec<i64>],
+    np: usize,
+) -> Result<Vec<[u32; 3]>, MeshError> {
     let mut triangles = Vec::new();
     for (i, p) in polys.iter().enumerate() {
         if p.len() < 3 {
             continue;
         }
-        let a = to_u32(&c, p[0], np, "polygon", i)?;
+        let a = to_u32(c, p[0], np, "polygon", i)?;
         for k in 1..p.len() - 1 {
             triangles.push([
                 a,
-                to_u32(&c, p[k], np, "polygon", i)?,
-                to_u32(&c, p[k + 1], np, "polygon", i)?,
+                to_u32(c, p[k], np, "polygon", i)?,
+                to_u32(c, p[k + 1], np, "polygon", i)?,
             ]);
         }
     }
     for (i, s) in strips.iter().enumerate() {
         for k in 0..s.len().saturating_sub(2) {
             let v = [
-                to_u32(&c, s[k], np, "triangle strip", i)?,
-                to_u32(&c, s[k + 1], np, "triangle strip", i)?,
-                to_u32(&c, s[k + 2], np, "triangle strip", i)?,
+                to_u32(c, s[k], np, "triangle strip", i)?,
+                to_u32(c, s[k + 1], np, "triangle strip", i)?,
+                to_u32(c, s[k + 2], np, "triangle strip", i)?,
             ];
             triangles.push(if k % 2 == 0 { v } else { [v[1], v[0], v[2]] });
         }
     }
-    if triangles.is_empty() {
-        return Err(MeshError::NoElements("tetrahedra or triangles"));
-    }
-    let m = TriMesh {
-        positions,
-        triangles,
-    };
-    m.validate()?;
-    Ok(Mesh::Surface(m))
+    Ok(triangles)
 }
