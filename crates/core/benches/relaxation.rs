@@ -155,9 +155,19 @@ fn relaxation(c: &mut Criterion) {
         });
     }
     group.finish();
-    // CPU-time throughput of the calling thread (one-thread cases), less
-    // sensitive to a loaded machine than wall time (skipped when criterion
-    // is given a filter).
+    cpu_time_throughput(&mut cnn, &mut u, &mut out, detected);
+}
+
+/// CPU-time throughput of the calling thread (one-thread cases), less
+/// sensitive to a loaded machine than wall time (skipped when criterion
+/// is given a filter).
+fn cpu_time_throughput(
+    cnn: &mut Cnn<f32>,
+    u: &mut Field3<f32>,
+    out: &mut Field3<f32>,
+    detected: Level,
+) {
+    let nodes = cnn.cell_count();
     if std::env::args().skip(1).any(|a| !a.starts_with('-')) {
         return;
     }
@@ -182,14 +192,14 @@ fn relaxation(c: &mut Criterion) {
     {
         let fs = cnn.fast_sweep();
         cpu("reference/1t", &mut || {
-            black_box(sweep_range(&fs.sweep, &u, out.slice_mut()));
+            black_box(sweep_range(&fs.sweep, u, out.slice_mut()));
         });
     }
     for level in Level::supported() {
         cnn.plan_mut().set_level(level);
         let fs = cnn.fast_sweep();
         cpu(&format!("fast-{}/1t", level.name()), &mut || {
-            black_box(fs.run(&u, &mut out, &Serial));
+            black_box(fs.run(u, out, &Serial));
         });
     }
     cnn.plan_mut().set_level(detected);

@@ -462,32 +462,7 @@ impl ViewerApp {
         ui.heading("hapticell");
         ui.label(&self.label);
         ui.separator();
-        let s = self.frame.stats;
-        egui::Grid::new("rates").num_columns(2).show(ui, |ui| {
-            ui.label("haptic rate");
-            ui.label(format!("{:.1} / {:.0} Hz", s.achieved_hz, s.rate_hz));
-            ui.end_row();
-            ui.label("compute p99");
-            ui.label(format!(
-                "{:.0} us (max {:.0})",
-                s.compute_p99_us, s.compute_max_us
-            ));
-            ui.end_row();
-            if s.physics_hz > 0.0 {
-                // Stepped in the frames: ticks a frame's budget dropped.
-                ui.label("physics");
-                ui.label(format!("{:.0} Hz", s.physics_hz));
-                ui.end_row();
-                ui.label("dropped ticks");
-            } else {
-                ui.label("overruns");
-            }
-            ui.label(format!("{} of {}", s.overruns, s.ticks));
-            ui.end_row();
-            ui.label("graphics");
-            ui.label(format!("{:.1} fps", self.fps()));
-            ui.end_row();
-        });
+        self.rates(ui);
         ui.separator();
         ui.label(egui::RichText::new("Display").strong());
         ui.checkbox(&mut self.show_colormap, "displacement colour map");
@@ -495,53 +470,7 @@ impl ViewerApp {
         ui.checkbox(&mut self.show_fixed, "fixed nodes");
         ui.checkbox(&mut self.show_arrow, "force arrow");
         ui.separator();
-        ui.label(egui::RichText::new("Material (live)").strong());
-        let mut changed = false;
-        egui::Grid::new("material").num_columns(2).show(ui, |ui| {
-            ui.label("E (Pa)");
-            changed |= ui
-                .add(
-                    egui::DragValue::new(&mut self.young_pa)
-                        .range(50.0..=1e6)
-                        .speed(20.0),
-                )
-                .changed();
-            ui.end_row();
-            ui.label("nu");
-            changed |= ui
-                .add(egui::Slider::new(&mut self.poisson, 0.0..=0.49).fixed_decimals(3))
-                .changed();
-            ui.end_row();
-            ui.label("eta (Pa s)");
-            changed |= ui
-                .add(
-                    egui::DragValue::new(&mut self.material.viscosity_pa_s)
-                        .range(0.0..=1e4)
-                        .speed(2.0),
-                )
-                .changed();
-            ui.end_row();
-            ui.label("Lame");
-            ui.label(format!(
-                "lambda {:.0} Pa, mu {:.0} Pa",
-                self.material.lambda_pa, self.material.mu_pa
-            ));
-            ui.end_row();
-        });
-        if changed {
-            match Material::from_young_poisson(
-                self.young_pa,
-                self.poisson,
-                self.material.density_kg_m3,
-                self.material.viscosity_pa_s,
-            ) {
-                Ok(m) => {
-                    self.material = m;
-                    self.session.send(Command::SetMaterial(0, m));
-                }
-                Err(e) => self.message = e.to_string(),
-            }
-        }
+        self.material_controls(ui);
         ui.separator();
         ui.label(egui::RichText::new("Tool").strong());
         let f = &self.frame;
@@ -604,6 +533,88 @@ impl ViewerApp {
         if !self.message.is_empty() {
             ui.separator();
             ui.label(&self.message);
+        }
+    }
+
+    /// The loop rates.
+    fn rates(&self, ui: &mut egui::Ui) {
+        let s = self.frame.stats;
+        egui::Grid::new("rates").num_columns(2).show(ui, |ui| {
+            ui.label("haptic rate");
+            ui.label(format!("{:.1} / {:.0} Hz", s.achieved_hz, s.rate_hz));
+            ui.end_row();
+            ui.label("compute p99");
+            ui.label(format!(
+                "{:.0} us (max {:.0})",
+                s.compute_p99_us, s.compute_max_us
+            ));
+            ui.end_row();
+            if s.physics_hz > 0.0 {
+                // Stepped in the frames: ticks a frame's budget dropped.
+                ui.label("physics");
+                ui.label(format!("{:.0} Hz", s.physics_hz));
+                ui.end_row();
+                ui.label("dropped ticks");
+            } else {
+                ui.label("overruns");
+            }
+            ui.label(format!("{} of {}", s.overruns, s.ticks));
+            ui.end_row();
+            ui.label("graphics");
+            ui.label(format!("{:.1} fps", self.fps()));
+            ui.end_row();
+        });
+    }
+
+    /// The live material: Young's modulus, Poisson's ratio, the viscosity
+    /// (and the Lame pair they give), sent to the haptic loop on a change.
+    fn material_controls(&mut self, ui: &mut egui::Ui) {
+        ui.label(egui::RichText::new("Material (live)").strong());
+        let mut changed = false;
+        egui::Grid::new("material").num_columns(2).show(ui, |ui| {
+            ui.label("E (Pa)");
+            changed |= ui
+                .add(
+                    egui::DragValue::new(&mut self.young_pa)
+                        .range(50.0..=1e6)
+                        .speed(20.0),
+                )
+                .changed();
+            ui.end_row();
+            ui.label("nu");
+            changed |= ui
+                .add(egui::Slider::new(&mut self.poisson, 0.0..=0.49).fixed_decimals(3))
+                .changed();
+            ui.end_row();
+            ui.label("eta (Pa s)");
+            changed |= ui
+                .add(
+                    egui::DragValue::new(&mut self.material.viscosity_pa_s)
+                        .range(0.0..=1e4)
+                        .speed(2.0),
+                )
+                .changed();
+            ui.end_row();
+            ui.label("Lame");
+            ui.label(format!(
+                "lambda {:.0} Pa, mu {:.0} Pa",
+                self.material.lambda_pa, self.material.mu_pa
+            ));
+            ui.end_row();
+        });
+        if changed {
+            match Material::from_young_poisson(
+                self.young_pa,
+                self.poisson,
+                self.material.density_kg_m3,
+                self.material.viscosity_pa_s,
+            ) {
+                Ok(m) => {
+                    self.material = m;
+                    self.session.send(Command::SetMaterial(0, m));
+                }
+                Err(e) => self.message = e.to_string(),
+            }
         }
     }
 

@@ -172,107 +172,149 @@ pub fn plot(
             .draw()
             .map_err(|x| e(&x))?;
         let shade = RGBColor(255, 200, 120).mix(0.35);
-        chart
-            .draw_series(
-                notes
-                    .spans
-                    .iter()
-                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], shade.filled())),
-            )
-            .map_err(|x| e(&x))?;
-        for (x, text) in &notes.marks {
-            let grey = RGBColor(120, 120, 120);
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(*x, y0), (*x, y1)],
-                    grey.stroke_width(1),
-                )))
-                .map_err(|x| e(&x))?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    text.clone(),
-                    (*x, y1 - 0.04 * y_span),
-                    ("sans-serif", 13).into_font().color(&grey),
-                )))
-                .map_err(|x| e(&x))?;
-        }
-        for (i, s) in series.iter().enumerate() {
-            let color = COLORS[i % COLORS.len()].to_rgba();
-            let style = ShapeStyle::from(color).stroke_width(2);
-            if s.markers_only || s.markers {
-                chart
-                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 5, style.filled())))
-                    .map_err(|x| e(&x))?;
-            }
-            if s.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(s.points.iter().copied(), 8, 6, style))
-                    .map_err(|x| e(&x))?;
-            } else if !s.markers_only {
-                chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), style))
-                    .map_err(|x| e(&x))?;
-            }
-            for (p, name) in s.points.iter().zip(&s.point_names) {
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        name.clone(),
-                        (p.0 + 0.01 * x_span, p.1 + 0.02 * y_span),
-                        ("sans-serif", 13).into_font().color(&color),
-                    )))
-                    .map_err(|x| e(&x))?;
-            }
-        }
-        // The legend, right of the data, never over it.
-        let mut y = 40;
-        let mut entry = |draw: &dyn Fn(i32) -> Result<()>, text: &str| -> Result<()> {
-            draw(y)?;
-            legend
-                .draw(&Text::new(
-                    text.to_string(),
-                    (34, y - 8),
-                    ("sans-serif", 15).into_font(),
-                ))
-                .map_err(|x| e(&x))?;
-            y += 24;
-            Ok(())
-        };
-        for (i, s) in series
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| !s.label.is_empty())
-        {
-            let color = COLORS[i % COLORS.len()].to_rgba();
-            let dashed = s.dashed;
-            entry(
-                &|y| {
-                    let pts = if dashed {
-                        vec![(4, y), (12, y), (16, y), (24, y)]
-                    } else {
-                        vec![(4, y), (28, y)]
-                    };
-                    for seg in pts.chunks(2) {
-                        legend
-                            .draw(&PathElement::new(seg.to_vec(), color.stroke_width(3)))
-                            .map_err(|x| e(&x))?;
-                    }
-                    Ok(())
-                },
-                &s.label,
-            )?;
-        }
-        if !notes.spans.is_empty() {
-            entry(
-                &|y| {
-                    legend
-                        .draw(&Rectangle::new([(4, y - 7), (28, y + 7)], shade.filled()))
-                        .map_err(|x| e(&x))?;
-                    Ok(())
-                },
-                &notes.span_label,
-            )?;
-        }
+        draw_notes(&mut chart, notes, (y0, y1), shade)?;
+        draw_lines(&mut chart, series, (x_span, y_span))?;
+        draw_legend(&legend, series, notes, shade)?;
         root.present().map_err(|x| e(&x))?;
         Ok(())
     })
+}
+
+/// The chart of [`plot`]: f64 data coordinates on a bitmap.
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+fn plot_err(e: &dyn std::fmt::Display) -> anyhow::Error {
+    anyhow!("plotting failed: {e}")
+}
+
+/// The shaded spans and the labelled vertical marks, over `y0..y1`.
+fn draw_notes(
+    chart: &mut Chart,
+    notes: &Annotations,
+    (y0, y1): (f64, f64),
+    shade: RGBAColor,
+) -> Result<()> {
+    let e = plot_err;
+    let y_span = y1 - y0;
+    chart
+        .draw_series(
+            notes
+                .spans
+                .iter()
+                .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], shade.filled())),
+        )
+        .map_err(|x| e(&x))?;
+    for (x, text) in &notes.marks {
+        let grey = RGBColor(120, 120, 120);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(*x, y0), (*x, y1)],
+                grey.stroke_width(1),
+            )))
+            .map_err(|x| e(&x))?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                text.clone(),
+                (*x, y1 - 0.04 * y_span),
+                ("sans-serif", 13).into_font().color(&grey),
+            )))
+            .map_err(|x| e(&x))?;
+    }
+    Ok(())
+}
+
+/// The series: lines (solid or dashed), markers, point names.
+fn draw_lines(chart: &mut Chart, series: &[Series], (x_span, y_span): (f64, f64)) -> Result<()> {
+    let e = plot_err;
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()].to_rgba();
+        let style = ShapeStyle::from(color).stroke_width(2);
+        if s.markers_only || s.markers {
+            chart
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 5, style.filled())))
+                .map_err(|x| e(&x))?;
+        }
+        if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(s.points.iter().copied(), 8, 6, style))
+                .map_err(|x| e(&x))?;
+        } else if !s.markers_only {
+            chart
+                .draw_series(LineSeries::new(s.points.iter().copied(), style))
+                .map_err(|x| e(&x))?;
+        }
+        for (p, name) in s.points.iter().zip(&s.point_names) {
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    name.clone(),
+                    (p.0 + 0.01 * x_span, p.1 + 0.02 * y_span),
+                    ("sans-serif", 13).into_font().color(&color),
+                )))
+                .map_err(|x| e(&x))?;
+        }
+    }
+    Ok(())
+}
+
+/// The legend, right of the data, never over it.
+fn draw_legend(
+    legend: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    series: &[Series],
+    notes: &Annotations,
+    shade: RGBAColor,
+) -> Result<()> {
+    let e = plot_err;
+    let mut y = 40;
+    let mut entry = |draw: &dyn Fn(i32) -> Result<()>, text: &str| -> Result<()> {
+        draw(y)?;
+        legend
+            .draw(&Text::new(
+                text.to_string(),
+                (34, y - 8),
+                ("sans-serif", 15).into_font(),
+            ))
+            .map_err(|x| e(&x))?;
+        y += 24;
+        Ok(())
+    };
+    for (i, s) in series
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !s.label.is_empty())
+    {
+        let color = COLORS[i % COLORS.len()].to_rgba();
+        let dashed = s.dashed;
+        entry(
+            &|y| {
+                let pts = if dashed {
+                    vec![(4, y), (12, y), (16, y), (24, y)]
+                } else {
+                    vec![(4, y), (28, y)]
+                };
+                for seg in pts.chunks(2) {
+                    legend
+                        .draw(&PathElement::new(seg.to_vec(), color.stroke_width(3)))
+                        .map_err(|x| e(&x))?;
+                }
+                Ok(())
+            },
+            &s.label,
+        )?;
+    }
+    if !notes.spans.is_empty() {
+        entry(
+            &|y| {
+                legend
+                    .draw(&Rectangle::new([(4, y - 7), (28, y + 7)], shade.filled()))
+                    .map_err(|x| e(&x))?;
+                Ok(())
+            },
+            &notes.span_label,
+        )?;
+    }
+    Ok(())
 }

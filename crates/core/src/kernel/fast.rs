@@ -296,85 +296,10 @@ impl Plan {
             cells.windows(2).all(|w| w[0] < w[1]),
             "plan: cells must be strictly increasing"
         );
-        // Runs.
-        let mut runs: Vec<Run> = Vec::new();
-        for &p in cells {
-            let t = tpl[p as usize];
-            assert!(
-                (t as usize) < templates,
-                "plan: template id {t} of cell {p}"
-            );
-            match runs.last_mut() {
-                Some(r) if r.start + r.len == p && tpl[r.start as usize] == t => r.len += 1,
-                _ => runs.push(Run { start: p, len: 1 }),
-            }
-        }
-        // Chunks: at run boundaries, at least `target` cells each (but the
-        // last); runs longer than the target are split first.
-        let target = MIN_CHUNK_CELLS.max(cells.len().div_ceil(MAX_CHUNKS - 1));
-        let mut split = Vec::with_capacity(runs.len());
-        for r in runs {
-            let mut s = 0;
-            while s < r.len {
-                let len = (r.len - s).min(target as u32);
-                split.push(Run {
-                    start: r.start + s,
-                    len,
-                });
-                s += len;
-            }
-        }
-        let runs = split;
-        let mut chunks = Vec::new();
-        let (mut first, mut count) = (0usize, 0usize);
-        for (i, r) in runs.iter().enumerate() {
-            count += r.len as usize;
-            if count >= target || i + 1 == runs.len() {
-                let last = &runs[i];
-                chunks.push(Chunk {
-                    runs: [first as u32, i as u32 + 1],
-                    nodes: [runs[first].start, last.start + last.len],
-                });
-                first = i + 1;
-                count = 0;
-            }
-        }
-        debug_assert!(chunks.len() <= MAX_CHUNKS);
-        // Nonzero coefficients per template, grouped by (row, column).
-        let mut starts = Vec::with_capacity(templates);
-        let mut entries = Vec::new();
-        for t in 0..templates {
-            let mut s = [0u32; 10];
-            for ab in 0..9 {
-                s[ab] = entries.len() as u32;
-                for o in 0..NEIGHBOURS {
-                    let q = 9 * o + ab;
-                    if nonzero(t, q) {
-                        entries.push(Entry {
-                            off: offsets[o] as i32,
-                            q: q as u32,
-                        });
-                    }
-                }
-            }
-            s[9] = entries.len() as u32;
-            starts.push(s);
-        }
-        // Nonzero neighbour blocks per template (the per-cell path).
-        let mut block_starts = Vec::with_capacity(templates + 1);
-        let mut blocks = Vec::new();
-        for t in 0..templates {
-            block_starts.push(blocks.len() as u32);
-            for o in 0..NEIGHBOURS {
-                if (0..9).any(|ab| nonzero(t, 9 * o + ab)) {
-                    blocks.push(Block {
-                        off: offsets[o] as i32,
-                        o: o as u32,
-                    });
-                }
-            }
-        }
-        block_starts.push(blocks.len() as u32);
+        let runs = runs_of(cells, tpl, templates);
+        let (runs, chunks) = chunked(runs, cells.len());
+        let (starts, entries) = coefficient_entries(templates, offsets, &nonzero);
+        let (block_starts, blocks) = neighbour_blocks(templates, offsets, &nonzero);
         let mut spans: Vec<[u32; 2]> = Vec::new();
         for &p in cells {
             match spans.last_mut() {
@@ -1821,4 +1746,111 @@ impl FastSweep<'_> {
     pub fn run(&self, u: &Field3<f32>, out: &mut Field3<f32>, exec: &dyn Executor) -> f64 {
         self.plan.sweep(&self.sweep, u, out, exec)
     }
+}
+
+/// The runs of `cells` (consecutive cells of one template).
+fn runs_of(cells: &[u32], tpl: &[u32], templates: usize) -> Vec<Run> {
+    let mut runs: Vec<Run> = Vec::new();
+    for &p in cells {
+        let t = tpl[p as usize];
+        assert!(
+            (t as usize) < templates,
+            "plan: template id {t} of cell {p}"
+        );
+        match runs.last_mut() {
+            Some(r) if r.start + r.len == p && tpl[r.start as usize] == t => r.len += 1,
+            _ => runs.push(Run { start: p, len: 1 }),
+        }
+    }
+    runs
+}
+
+/// Chunks at run boundaries, at least a target of cells each (but the
+/// last), so that there are at most [`MAX_CHUNKS`]; runs longer than the
+/// target are split first. Returns the split runs and the chunks.
+fn chunked(runs: Vec<Run>, cells: usize) -> (Vec<Run>, Vec<Chunk>) {
+    let target = MIN_CHUNK_CELLS.max(cells.div_ceil(MAX_CHUNKS - 1));
+    let mut split = Vec::with_capacity(runs.len());
+    for r in runs {
+        let mut s = 0;
+        while s < r.len {
+            let len = (r.len - s).min(target as u32);
+            split.push(Run {
+                start: r.start + s,
+                len,
+            });
+            s += len;
+        }
+    }
+    let runs = split;
+    let mut chunks = Vec::new();
+    let (mut first, mut count) = (0usize, 0usize);
+    for (i, r) in runs.iter().enumerate() {
+        count += r.len as usize;
+        if count >= target || i + 1 == runs.len() {
+            let last = &runs[i];
+            chunks.push(Chunk {
+                runs: [first as u32, i as u32 + 1],
+                nodes: [runs[first].start, last.start + last.len],
+            });
+            first = i + 1;
+            count = 0;
+        }
+    }
+    debug_assert!(chunks.len() <= MAX_CHUNKS);
+    (runs, chunks)
+}
+
+/// The nonzero coefficients of each template, grouped by (row, column):
+/// the start of each of its nine groups (and the end) in the entries.
+#[allow(clippy::type_complexity)]
+fn coefficient_entries(
+    templates: usize,
+    offsets: &[isize; NEIGHBOURS],
+    nonzero: &impl Fn(usize, usize) -> bool,
+) -> (Vec<[u32; 10]>, Vec<Entry>) {
+    let mut starts = Vec::with_capacity(templates);
+    let mut entries = Vec::new();
+    for t in 0..templates {
+        let mut s = [0u32; 10];
+        for ab in 0..9 {
+            s[ab] = entries.len() as u32;
+            for o in 0..NEIGHBOURS {
+                let q = 9 * o + ab;
+                if nonzero(t, q) {
+                    entries.push(Entry {
+                        off: offsets[o] as i32,
+                        q: q as u32,
+                    });
+                }
+            }
+        }
+        s[9] = entries.len() as u32;
+        starts.push(s);
+    }
+    (starts, entries)
+}
+
+/// The nonzero neighbour blocks of each template (the per-cell path): the
+/// start of each template's blocks (and the end).
+fn neighbour_blocks(
+    templates: usize,
+    offsets: &[isize; NEIGHBOURS],
+    nonzero: &impl Fn(usize, usize) -> bool,
+) -> (Vec<u32>, Vec<Block>) {
+    let mut block_starts = Vec::with_capacity(templates + 1);
+    let mut blocks = Vec::new();
+    for t in 0..templates {
+        block_starts.push(blocks.len() as u32);
+        for o in 0..NEIGHBOURS {
+            if (0..9).any(|ab| nonzero(t, 9 * o + ab)) {
+                blocks.push(Block {
+                    off: offsets[o] as i32,
+                    o: o as u32,
+                });
+            }
+        }
+    }
+    block_starts.push(blocks.len() as u32);
+    (block_starts, blocks)
 }
