@@ -102,6 +102,32 @@ fn check_positions(positions: &[[f64; 3]]) -> Result<(), MeshError> {
     Ok(())
 }
 
+/// One mesh's check: finite coordinates, at least one element, every
+/// element's vertices in range; `names` is the element's name, singular
+/// and plural, for the errors.
+fn validate_elements<const N: usize>(
+    positions: &[[f64; 3]],
+    elements: &[[u32; N]],
+    names: (&'static str, &'static str),
+) -> Result<(), MeshError> {
+    check_positions(positions)?;
+    if elements.is_empty() {
+        return Err(MeshError::NoElements(names.1));
+    }
+    let n = positions.len();
+    for (index, t) in elements.iter().enumerate() {
+        if let Some(&v) = t.iter().find(|&&v| v as usize >= n) {
+            return Err(MeshError::IndexOutOfRange {
+                element: names.0,
+                index,
+                vertex: v as i64,
+                count: n,
+            });
+        }
+    }
+    Ok(())
+}
+
 fn scale_positions(positions: &mut [[f64; 3]], s: f64) {
     if s != 1.0 {
         for p in positions {
@@ -115,22 +141,7 @@ fn scale_positions(positions: &mut [[f64; 3]], s: f64) {
 impl TriMesh {
     /// Checks finite coordinates, indices in range, at least one triangle.
     pub fn validate(&self) -> Result<(), MeshError> {
-        check_positions(&self.positions)?;
-        if self.triangles.is_empty() {
-            return Err(MeshError::NoElements("triangles"));
-        }
-        let n = self.positions.len();
-        for (index, t) in self.triangles.iter().enumerate() {
-            if let Some(&v) = t.iter().find(|&&v| v as usize >= n) {
-                return Err(MeshError::IndexOutOfRange {
-                    element: "triangle",
-                    index,
-                    vertex: v as i64,
-                    count: n,
-                });
-            }
-        }
-        Ok(())
+        validate_elements(&self.positions, &self.triangles, ("triangle", "triangles"))
     }
 
     /// Multiplies every coordinate by `s` (e.g. [`crate::Units::scale_to_m`]).
@@ -364,22 +375,7 @@ pub fn tet_signed_volume(a: [f64; 3], b: [f64; 3], c: [f64; 3], d: [f64; 3]) -> 
 impl TetMesh {
     /// Checks finite coordinates, indices in range, at least one tet.
     pub fn validate(&self) -> Result<(), MeshError> {
-        check_positions(&self.positions)?;
-        if self.tets.is_empty() {
-            return Err(MeshError::NoElements("tetrahedra"));
-        }
-        let n = self.positions.len();
-        for (index, t) in self.tets.iter().enumerate() {
-            if let Some(&v) = t.iter().find(|&&v| v as usize >= n) {
-                return Err(MeshError::IndexOutOfRange {
-                    element: "tetrahedron",
-                    index,
-                    vertex: v as i64,
-                    count: n,
-                });
-            }
-        }
-        Ok(())
+        validate_elements(&self.positions, &self.tets, ("tetrahedron", "tetrahedra"))
     }
 
     /// Multiplies every coordinate by `s`.

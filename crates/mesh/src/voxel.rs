@@ -578,44 +578,46 @@ fn mark_boundary(
 /// through unknown cubes, in the working grid of `w` cubes (`stack` is
 /// scratch).
 fn flood_fill(state: &mut [u8], w: [usize; 3], seed: usize, value: u8, stack: &mut Vec<usize>) {
-    let [wx, wy, wz] = w;
     state[seed] = value;
     stack.push(seed);
     while let Some(c) = stack.pop() {
-        let i = c % wx;
-        let j = (c / wx) % wy;
-        let k = c / (wx * wy);
-        let mut visit = |n: usize| {
+        face_neighbours(c, w, |n| {
             if state[n] == UNKNOWN {
                 state[n] = value;
                 stack.push(n);
             }
-        };
-        if i > 0 {
-            visit(c - 1);
-        }
-        if i + 1 < wx {
-            visit(c + 1);
-        }
-        if j > 0 {
-            visit(c - wx);
-        }
-        if j + 1 < wy {
-            visit(c + wx);
-        }
-        if k > 0 {
-            visit(c - wx * wy);
-        }
-        if k + 1 < wz {
-            visit(c + wx * wy);
-        }
+        });
+    }
+}
+
+/// Calls `visit` with each face neighbour of cube `c` in a grid of `dims`
+/// cubes (x fastest).
+fn face_neighbours(c: usize, dims: [usize; 3], mut visit: impl FnMut(usize)) {
+    let [nx, ny, nz] = dims;
+    let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
+    if i > 0 {
+        visit(c - 1);
+    }
+    if i + 1 < nx {
+        visit(c + 1);
+    }
+    if j > 0 {
+        visit(c - nx);
+    }
+    if j + 1 < ny {
+        visit(c + nx);
+    }
+    if k > 0 {
+        visit(c - nx * ny);
+    }
+    if k + 1 < nz {
+        visit(c + nx * ny);
     }
 }
 
 /// Face-connected components of the mask: (label per cube, 0 = inactive;
 /// size of each label, index 0 unused).
 fn components(active: &[bool], cubes: [usize; 3]) -> (Vec<u32>, Vec<usize>) {
-    let [cx, cy, cz] = cubes;
     let mut label = vec![0u32; active.len()];
     let mut sizes = vec![0usize];
     let mut stack = Vec::new();
@@ -629,33 +631,12 @@ fn components(active: &[bool], cubes: [usize; 3]) -> (Vec<u32>, Vec<usize>) {
         stack.push(seed);
         while let Some(c) = stack.pop() {
             size += 1;
-            let i = c % cx;
-            let j = (c / cx) % cy;
-            let k = c / (cx * cy);
-            let mut visit = |n: usize| {
+            face_neighbours(c, cubes, |n| {
                 if active[n] && label[n] == 0 {
                     label[n] = l;
                     stack.push(n);
                 }
-            };
-            if i > 0 {
-                visit(c - 1);
-            }
-            if i + 1 < cx {
-                visit(c + 1);
-            }
-            if j > 0 {
-                visit(c - cx);
-            }
-            if j + 1 < cy {
-                visit(c + cx);
-            }
-            if k > 0 {
-                visit(c - cx * cy);
-            }
-            if k + 1 < cz {
-                visit(c + cx * cy);
-            }
+            });
         }
         sizes.push(size);
     }
