@@ -757,6 +757,99 @@ output_every = 0.01
     assert!(out.join("tool.png").is_file());
 }
 
+/// `[haptics] physics_period`: the two loops in simulated time. tool.csv
+/// against the core's two-rate scene ticked by hand with the same
+/// settings (physics every 5 ticks, relaxed with `mgcg`), and the summary
+/// names the loops, the period and the physics' method.
+#[test]
+fn two_rate_press_matches_the_two_rate_scene() {
+    use hapticell_core::Method;
+    use hapticell_core::haptics::{DeviceSpec, HapticScene, SceneConfig, TwoRateScene};
+    let dir = tmp("two-rate");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("two-rate.toml");
+    std::fs::write(
+        &file,
+        r#"
+[material]
+young = 1800.0
+poisson = 0.45
+viscosity = 100.0
+
+[domain]
+box = { min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.02] }
+spacing = 0.005
+
+[[fixed]]
+box = { min = [-1.0, -1.0, -1.0], max = [1.0, 1.0, 0.0] }
+
+[tool]
+radius = 0.005
+path = [[0.0, 0.02, 0.02, 0.03], [0.1, 0.02, 0.02, 0.025], [0.2, 0.02, 0.02, 0.025]]
+device = "falcon"
+
+[solve]
+kind = "dynamic"
+dt = 0.001
+duration = 0.2
+output_every = 0.001
+
+[haptics]
+physics_period = 0.005
+"#,
+    )
+    .unwrap();
+    let out = dir.join("out");
+    ok(&simulate(&file, &out, &["--no-vtk", "--no-plots"]));
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["tool"]["loops"], "two");
+    assert!(close(
+        s["tool"]["physics_period"].as_f64().unwrap(),
+        0.005,
+        1e-12,
+        0.0
+    ));
+    assert_eq!(s["solve"]["method"], "mgcg");
+
+    let m = Material::from_young_poisson(1800.0, 0.45, 1000.0, 100.0).unwrap();
+    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], m).unwrap();
+    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+    for n in cnn.cells_in(&Region::Box {
+        min: [-1.0; 3],
+        max: [1.0, 1.0, 0.0],
+    }) {
+        cnn.fix(n, Components::ALL, [0.0; 3]);
+    }
+    let mut cfg = SceneConfig::new(0.005);
+    cfg.device = DeviceSpec::falcon();
+    cfg.solve = SolveOptions {
+        tolerance: 1e-8,
+        max_iterations: 100_000,
+        method: Method::MgCg,
+    };
+    let mut scene = TwoRateScene::new(HapticScene::new(cnn, cfg).unwrap(), 5);
+    let z = |t: f64| 0.03 - 0.005 * (t / 0.1).min(1.0);
+    let (_, rows) = csv(&out.join("tool.csv"));
+    assert_eq!(rows.len(), 201);
+    let mut touched = 0;
+    for (k, row) in rows.iter().enumerate().skip(1) {
+        let t = k as f64 * 0.001;
+        let o = scene.tick([0.02, 0.02, z(t)], 0.001);
+        let fr = [f(&row[4]), f(&row[5]), f(&row[6])];
+        for a in 0..3 {
+            // (The lateral components are round-off, about 1e-12 N.)
+            assert!(
+                close(fr[a], o.force_n[a], 1e-7, 1e-9),
+                "t = {t}: {fr:?} vs {:?}",
+                o.force_n
+            );
+        }
+        touched += usize::from(o.contact);
+    }
+    assert!(touched > 50, "{touched} ticks in contact");
+    assert!(s["tool"]["peak_force_n"].as_f64().unwrap() > 0.0);
+}
+
 /// A mesh-shaped `[[region_material]]`: the cubes of a box whose centres lie
 /// inside the SOFA liver's closed surface get the second material, the same
 /// cubes as hapticell-mesh's `ClosedSurface::contains` says. Skipped when

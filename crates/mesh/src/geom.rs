@@ -128,6 +128,25 @@ fn validate_elements<const N: usize>(
     Ok(())
 }
 
+/// The bounding box of the vertices that `elements` use (`None` if none).
+fn used_bbox<const N: usize>(positions: &[[f64; 3]], elements: &[[u32; N]]) -> Option<Aabb> {
+    let mut used = vec![false; positions.len()];
+    for t in elements {
+        for &v in t {
+            if let Some(u) = used.get_mut(v as usize) {
+                *u = true;
+            }
+        }
+    }
+    let pts: Vec<[f64; 3]> = positions
+        .iter()
+        .zip(&used)
+        .filter(|(_, u)| **u)
+        .map(|(p, _)| *p)
+        .collect();
+    Aabb::of(&pts)
+}
+
 fn scale_positions(positions: &mut [[f64; 3]], s: f64) {
     if s != 1.0 {
         for p in positions {
@@ -151,22 +170,7 @@ impl TriMesh {
 
     /// Bounding box of the vertices that triangles use (`None` if none).
     pub fn bbox(&self) -> Option<Aabb> {
-        let mut used = vec![false; self.positions.len()];
-        for t in &self.triangles {
-            for &v in t {
-                if let Some(u) = used.get_mut(v as usize) {
-                    *u = true;
-                }
-            }
-        }
-        let pts: Vec<[f64; 3]> = self
-            .positions
-            .iter()
-            .zip(&used)
-            .filter(|(_, u)| **u)
-            .map(|(p, _)| *p)
-            .collect();
-        Aabb::of(&pts)
+        used_bbox(&self.positions, &self.triangles)
     }
 
     /// Checks that the surface is closed: every edge is shared by an even
@@ -396,22 +400,7 @@ impl TetMesh {
 
     /// Bounding box of the vertices that tets use.
     pub fn bbox(&self) -> Option<Aabb> {
-        let mut used = vec![false; self.positions.len()];
-        for t in &self.tets {
-            for &v in t {
-                if let Some(u) = used.get_mut(v as usize) {
-                    *u = true;
-                }
-            }
-        }
-        let pts: Vec<[f64; 3]> = self
-            .positions
-            .iter()
-            .zip(&used)
-            .filter(|(_, u)| **u)
-            .map(|(p, _)| *p)
-            .collect();
-        Aabb::of(&pts)
+        used_bbox(&self.positions, &self.tets)
     }
 
     /// The boundary surface: the triangle faces that belong to exactly one

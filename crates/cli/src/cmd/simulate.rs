@@ -834,8 +834,15 @@ fn warn_saturated(cnn: &Cnn<f64>, count: u64, what: &str) {
     );
 }
 
+/// The method the run's solves use: with `[haptics] physics_period` the
+/// physics steps' (`mgcg` unless `[solve]` names one), else the
+/// scenario's.
 fn method_name(sc: &Scenario) -> &'static str {
-    sc.method.name()
+    if sc.physics_period_steps.is_some() {
+        sc.physics_method.name()
+    } else {
+        sc.method.name()
+    }
 }
 
 /// The fraction of the first `[[displacement]]` reached at `t_s` (1 if none).
