@@ -570,10 +570,12 @@ impl ViewerApp {
     /// (and the Lame pair they give), sent to the haptic loop on a change.
     fn material_controls(&mut self, ui: &mut egui::Ui) {
         ui.label(egui::RichText::new("Material (live)").strong());
-        let mut changed = false;
+        // Either pair sets the elasticity: Young's modulus and Poisson's
+        // ratio, or the Lame constants (the paper's Table 1 gives these).
+        let (mut by_young, mut by_lame, mut eta) = (false, false, false);
         egui::Grid::new("material").num_columns(2).show(ui, |ui| {
             ui.label("E (Pa)");
-            changed |= ui
+            by_young |= ui
                 .add(
                     egui::DragValue::new(&mut self.young_pa)
                         .range(50.0..=1e6)
@@ -582,12 +584,30 @@ impl ViewerApp {
                 .changed();
             ui.end_row();
             ui.label("nu");
-            changed |= ui
+            by_young |= ui
                 .add(egui::Slider::new(&mut self.poisson, 0.0..=0.49).fixed_decimals(3))
                 .changed();
             ui.end_row();
+            ui.label("lambda (Pa)");
+            by_lame |= ui
+                .add(
+                    egui::DragValue::new(&mut self.material.lambda_pa)
+                        .range(0.0..=1e7)
+                        .speed(20.0),
+                )
+                .changed();
+            ui.end_row();
+            ui.label("mu (Pa)");
+            by_lame |= ui
+                .add(
+                    egui::DragValue::new(&mut self.material.mu_pa)
+                        .range(1.0..=1e6)
+                        .speed(5.0),
+                )
+                .changed();
+            ui.end_row();
             ui.label("eta (Pa s)");
-            changed |= ui
+            eta |= ui
                 .add(
                     egui::DragValue::new(&mut self.material.viscosity_pa_s)
                         .range(0.0..=1e4)
@@ -595,26 +615,28 @@ impl ViewerApp {
                 )
                 .changed();
             ui.end_row();
-            ui.label("Lame");
-            ui.label(format!(
-                "lambda {:.0} Pa, mu {:.0} Pa",
-                self.material.lambda_pa, self.material.mu_pa
-            ));
-            ui.end_row();
         });
-        if changed {
-            match Material::from_young_poisson(
+        let m = self.material;
+        let made = if by_lame {
+            Material::from_lame(m.lambda_pa, m.mu_pa, m.density_kg_m3, m.viscosity_pa_s)
+        } else if by_young || eta {
+            Material::from_young_poisson(
                 self.young_pa,
                 self.poisson,
-                self.material.density_kg_m3,
-                self.material.viscosity_pa_s,
-            ) {
-                Ok(m) => {
-                    self.material = m;
-                    self.session.send(Command::SetMaterial(0, m));
-                }
-                Err(e) => self.message = e.to_string(),
+                m.density_kg_m3,
+                m.viscosity_pa_s,
+            )
+        } else {
+            return;
+        };
+        match made {
+            Ok(m) => {
+                self.material = m;
+                self.young_pa = m.young();
+                self.poisson = m.poisson();
+                self.session.send(Command::SetMaterial(0, m));
             }
+            Err(e) => self.message = e.to_string(),
         }
     }
 
