@@ -43,6 +43,8 @@
 // formulas do.
 #![allow(clippy::needless_range_loop)]
 
+mod krylov;
+
 use std::any::Any;
 
 use crate::cnn::{Cnn, Work};
@@ -125,6 +127,29 @@ pub struct SolveReport {
 pub fn flush_floor<T: Real>() -> f64 {
     let eps = T::epsilon().to_f64x();
     T::min_positive_value().to_f64x() / (eps * eps)
+}
+
+/// The Krylov iteration of a [`Method::Cg`] relaxation.
+#[derive(Debug, Clone, Copy)]
+enum Krylov {
+    Cg,
+    BiCgStab,
+}
+
+impl Krylov {
+    fn run<T: Real, K: krylov::Kernels<T>>(
+        self,
+        k: &K,
+        u: &mut Field3<T>,
+        work: &mut Work<T>,
+        reference: f64,
+        opts: &SolveOptions,
+    ) -> krylov::Outcome {
+        match self {
+            Krylov::Cg => krylov::cg(k, u, work, reference, opts),
+            Krylov::BiCgStab => krylov::bicgstab(k, u, work, reference, opts),
+        }
+    }
 }
 
 /// How many times conjugate gradients restarts from the true residual when
@@ -379,98 +404,47 @@ impl<T: Real> Cnn<T> {
     }
 
     fn relax_cg(&mut self, opts: &SolveOptions) -> SolveReport {
-        if let Some(c) = self.fast_f32() {
-            return c.relax_cg_fast(opts);
-        }
-        let reference = self.reference_norm();
+        self.relax_krylov(Krylov::Cg, opts)
+    }
+
+    /// BiCGStab ([`krylov::bicgstab`]) for the `fd` templates, whose
+    /// operator is not symmetric. Same fixed point, same report.
+    fn relax_bicgstab(&mut self, opts: &SolveOptions) -> SolveReport {
+        self.relax_krylov(Krylov::BiCgStab, opts)
+    }
+
+    /// One Krylov relaxation on the fast kernels where the network runs
+    /// them (f32), else on the reference loops: the reference norm, the
+    /// answer when nothing drives the free components, the iteration, the
+    /// output saturation.
+    fn relax_krylov(&mut self, which: Krylov, opts: &SolveOptions) -> SolveReport {
+        let reference = self.reference_norm_any();
         if reference <= flush_floor::<T>() || !reference.is_finite() {
             // Nothing (resolvable) drives the free components.
             return self.zero_free(reference);
         }
-        let Self {
-            work,
-            state,
-            fixed,
-            bias,
-            block_inv,
-            diag_inv,
-            tpl,
-            effective,
-            lattice,
-            ..
-        } = self;
-        let op = Operator {
-            table: effective,
-            tpl,
-            offsets: &lattice.offsets,
-            cells: &lattice.cells,
+        let out = match self.fast_f32() {
+            Some(c) => {
+                let (k, u, work) = c.fast_kernels();
+                which.run(&k, u, work, reference, opts)
+            }
+            None => {
+                let (k, u, work) = self.reference_kernels();
+                which.run(&k, u, work, reference, opts)
+            }
         };
-        let cells = &lattice.cells;
-        let u = &mut state.u;
-        let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-        let mut rel = rr.sqrt() / reference;
-        let mut it = 0;
-        // The recursive residual drifts from the true one in low precision:
-        // when the true residual misses the tolerance, CG restarts from it
-        // (a few times at most; each restart costs one extra operator).
-        let mut restarts = 0;
-        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
-            restarts += 1;
-            kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z);
-            work.p.copy_from(&work.z);
-            let mut rz = kernel::dot(cells, &work.r, &work.z);
-            let mut broke_down = false;
-            while it < opts.max_iterations {
-                it += 1;
-                kernel::apply_masked(&op, fixed, &work.p, &mut work.q);
-                let pq = kernel::dot(cells, &work.p, &work.q);
-                if pq <= 0.0 || !pq.is_finite() {
-                    broke_down = true;
-                    break;
-                }
-                let alpha = rz / pq;
-                kernel::axpy(cells, T::of(alpha), &work.p, u);
-                kernel::axpy(cells, T::of(-alpha), &work.q, &mut work.r);
-                let rr = kernel::dot(cells, &work.r, &work.r);
-                rel = rr.sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() {
-                    break;
-                }
-                kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, &work.r, &mut work.z);
-                let rz_new = kernel::dot(cells, &work.r, &work.z);
-                let beta = rz_new / rz;
-                rz = rz_new;
-                kernel::xpby(cells, &work.z, T::of(beta), &mut work.p);
-            }
-            // Report (and restart from) the true residual.
-            let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-            rel = rr.sqrt() / reference;
-            if broke_down || !rel.is_finite() {
-                break;
-            }
-        }
         let saturated = self.saturate();
         SolveReport {
-            iterations: it,
-            relative_residual: rel,
-            converged: rel <= opts.tolerance,
+            iterations: out.iterations,
+            relative_residual: out.relative_residual,
+            converged: out.relative_residual <= opts.tolerance,
             saturated,
         }
     }
 
-    /// BiCGStab preconditioned by the cell update, for the `fd` templates:
-    /// their rows are central differences in the interior and element rows
-    /// at the surface, so the operator is not symmetric where the two meet
-    /// and conjugate gradients does not apply. One iteration costs two
-    /// operator applications. Same fixed point, same report.
-    fn relax_bicgstab(&mut self, opts: &SolveOptions) -> SolveReport {
-        if let Some(c) = self.fast_f32() {
-            return c.relax_bicgstab_fast(opts);
-        }
-        let reference = self.reference_norm();
-        if reference <= flush_floor::<T>() || !reference.is_finite() {
-            return self.zero_free(reference);
-        }
+    /// The reference kernels over this network, its displacement and its
+    /// Krylov vectors, borrowed apart.
+    fn reference_kernels(&mut self) -> (krylov::Reference<'_, T>, &mut Field3<T>, &mut Work<T>) {
         let Self {
             work,
             state,
@@ -483,79 +457,19 @@ impl<T: Real> Cnn<T> {
             lattice,
             ..
         } = self;
-        let op = Operator {
-            table: effective,
-            tpl,
-            offsets: &lattice.offsets,
-            cells: &lattice.cells,
+        let k = krylov::Reference {
+            op: Operator {
+                table: effective,
+                tpl,
+                offsets: &lattice.offsets,
+                cells: &lattice.cells,
+            },
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
         };
-        let cells = &lattice.cells;
-        let u = &mut state.u;
-        let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-        let mut rel = rr.sqrt() / reference;
-        let mut it = 0;
-        let mut restarts = 0;
-        let pre = |r: &crate::Field3<T>, z: &mut crate::Field3<T>| {
-            kernel::precondition(cells, tpl, block_inv, diag_inv, fixed, r, z)
-        };
-        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
-            restarts += 1;
-            work.rhat.copy_from(&work.r);
-            work.p.fill_zero();
-            work.v.fill_zero();
-            let (mut rho, mut alpha, mut omega) = (1.0f64, 1.0f64, 1.0f64);
-            while it < opts.max_iterations {
-                it += 1;
-                let rho_new = kernel::dot(cells, &work.rhat, &work.r);
-                if rho_new == 0.0 || !rho_new.is_finite() {
-                    break;
-                }
-                let beta = (rho_new / rho) * (alpha / omega);
-                rho = rho_new;
-                // p = r + beta (p - omega v)
-                kernel::axpy(cells, T::of(-omega), &work.v, &mut work.p);
-                kernel::xpby(cells, &work.r, T::of(beta), &mut work.p);
-                pre(&work.p, &mut work.y);
-                kernel::apply_masked(&op, fixed, &work.y, &mut work.v);
-                let rv = kernel::dot(cells, &work.rhat, &work.v);
-                if rv == 0.0 || !rv.is_finite() {
-                    break;
-                }
-                alpha = rho / rv;
-                kernel::axpy(cells, T::of(alpha), &work.y, u);
-                kernel::axpy(cells, T::of(-alpha), &work.v, &mut work.r);
-                rel = kernel::dot(cells, &work.r, &work.r).sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() {
-                    break;
-                }
-                pre(&work.r, &mut work.z);
-                kernel::apply_masked(&op, fixed, &work.z, &mut work.q);
-                let tt = kernel::dot(cells, &work.q, &work.q);
-                if tt == 0.0 || !tt.is_finite() {
-                    break;
-                }
-                omega = kernel::dot(cells, &work.q, &work.r) / tt;
-                kernel::axpy(cells, T::of(omega), &work.z, u);
-                kernel::axpy(cells, T::of(-omega), &work.q, &mut work.r);
-                rel = kernel::dot(cells, &work.r, &work.r).sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() || omega == 0.0 {
-                    break;
-                }
-            }
-            let rr = kernel::residual(&op, fixed, bias, u, &mut work.r);
-            rel = rr.sqrt() / reference;
-            // A breakdown restarts from the true residual.
-            if !rel.is_finite() {
-                break;
-            }
-        }
-        let saturated = self.saturate();
-        SolveReport {
-            iterations: it,
-            relative_residual: rel,
-            converged: rel <= opts.tolerance,
-            saturated,
-        }
+        (k, &mut state.u, work)
     }
 
     /// Largest eigenvalue of `D^-1 K` by power iteration (for the Jacobi
@@ -971,6 +885,42 @@ impl Cnn<f32> {
         );
     }
 
+    /// The fast kernels over this network, its displacement and its Krylov
+    /// vectors, borrowed apart.
+    fn fast_kernels(&mut self) -> (krylov::Fast<'_>, &mut Field3<f32>, &mut Work<f32>) {
+        let Self {
+            work,
+            state,
+            fixed,
+            bias,
+            block_inv,
+            diag_inv,
+            tpl,
+            effective,
+            lattice,
+            plan,
+            exec,
+            ..
+        } = self;
+        let k = krylov::Fast {
+            kernels: krylov::Reference {
+                op: Operator {
+                    table: effective,
+                    tpl,
+                    offsets: &lattice.offsets,
+                    cells: &lattice.cells,
+                },
+                fixed,
+                bias,
+                block_inv,
+                diag_inv,
+            },
+            plan,
+            exec: exec.get(),
+        };
+        (k, &mut state.u, work)
+    }
+
     /// [`Cnn::reference_norm`] on the fast path, without an operator
     /// apply: `u_D` (the prescribed values, zero at free components) is
     /// zero outside the fixed cells, so `(K u_D)_p` is exactly zero (a sum
@@ -1067,226 +1017,6 @@ impl Cnn<f32> {
             }
         }
         sum.sqrt()
-    }
-
-    /// BiCGStab on the fast kernels: the same iteration as the reference
-    /// path, each kernel chunked on the network's executor.
-    fn relax_bicgstab_fast(&mut self, opts: &SolveOptions) -> SolveReport {
-        let reference = self.reference_norm_fast();
-        let Self {
-            work,
-            state,
-            fixed,
-            bias,
-            block_inv,
-            diag_inv,
-            tpl,
-            effective,
-            lattice,
-            plan,
-            exec,
-            ..
-        } = self;
-        let exec = exec.get();
-        let op = Operator {
-            table: effective,
-            tpl,
-            offsets: &lattice.offsets,
-            cells: &lattice.cells,
-        };
-        let cells = &lattice.cells;
-        let u = &mut state.u;
-        if reference <= flush_floor::<f32>() || !reference.is_finite() {
-            for &p in cells {
-                let p = p as usize;
-                for a in 0..3 {
-                    if fixed[p] & (1 << a) == 0 {
-                        u.c[a][p] = 0.0;
-                    }
-                }
-            }
-            return SolveReport {
-                iterations: 0,
-                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
-                converged: reference.is_finite(),
-                saturated: 0,
-            };
-        }
-        let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
-        let mut rel = rr.sqrt() / reference;
-        let mut it = 0;
-        let mut restarts = 0;
-        let pre = |r: &Field3<f32>, z: &mut Field3<f32>| {
-            plan.precondition(tpl, block_inv, diag_inv, fixed, r, z, exec)
-        };
-        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
-            restarts += 1;
-            work.rhat.copy_from(&work.r);
-            work.p.fill_zero();
-            work.v.fill_zero();
-            let (mut rho, mut alpha, mut omega) = (1.0f64, 1.0f64, 1.0f64);
-            while it < opts.max_iterations {
-                it += 1;
-                let rho_new = plan.dot(&work.rhat, &work.r, exec);
-                if rho_new == 0.0 || !rho_new.is_finite() {
-                    break;
-                }
-                let beta = (rho_new / rho) * (alpha / omega);
-                rho = rho_new;
-                // p = r + beta (p - omega v)
-                plan.axpy(-omega as f32, &work.v, &mut work.p, exec);
-                plan.xpby(&work.r, beta as f32, &mut work.p, exec);
-                pre(&work.p, &mut work.y);
-                plan.apply_masked(&op, fixed, &work.y, &mut work.v, exec);
-                let rv = plan.dot(&work.rhat, &work.v, exec);
-                if rv == 0.0 || !rv.is_finite() {
-                    break;
-                }
-                alpha = rho / rv;
-                plan.axpy(alpha as f32, &work.y, u, exec);
-                plan.axpy(-alpha as f32, &work.v, &mut work.r, exec);
-                rel = plan.dot(&work.r, &work.r, exec).sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() {
-                    break;
-                }
-                pre(&work.r, &mut work.z);
-                plan.apply_masked(&op, fixed, &work.z, &mut work.q, exec);
-                let tt = plan.dot(&work.q, &work.q, exec);
-                if tt == 0.0 || !tt.is_finite() {
-                    break;
-                }
-                omega = plan.dot(&work.q, &work.r, exec) / tt;
-                plan.axpy(omega as f32, &work.z, u, exec);
-                plan.axpy(-omega as f32, &work.q, &mut work.r, exec);
-                rel = plan.dot(&work.r, &work.r, exec).sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() || omega == 0.0 {
-                    break;
-                }
-            }
-            let rr = plan.residual(&op, fixed, bias, u, &mut work.r, exec);
-            rel = rr.sqrt() / reference;
-            // A breakdown restarts from the true residual.
-            if !rel.is_finite() {
-                break;
-            }
-        }
-        let saturated = self.saturate();
-        SolveReport {
-            iterations: it,
-            relative_residual: rel,
-            converged: rel <= opts.tolerance,
-            saturated,
-        }
-    }
-    /// Conjugate gradients on the fast kernels: the same iteration as the
-    /// reference path, with three chunked passes per iteration (`q = K p`
-    /// with `p . q`; the updates of `u`, `r`, `z` with `r . r` and `r . z`;
-    /// `p = z + beta p`), each shared between the executor's workers.
-    fn relax_cg_fast(&mut self, opts: &SolveOptions) -> SolveReport {
-        let reference = self.reference_norm_fast();
-        let Self {
-            work,
-            state,
-            fixed,
-            bias,
-            block_inv,
-            diag_inv,
-            tpl,
-            effective,
-            lattice,
-            plan,
-            exec,
-            ..
-        } = self;
-        let exec = exec.get();
-        let op = Operator {
-            table: effective,
-            tpl,
-            offsets: &lattice.offsets,
-            cells: &lattice.cells,
-        };
-        let cells = &lattice.cells;
-        let u = &mut state.u;
-        // r = b - K u, z = D^-1 r, p = z and r . z in one pass.
-        let start = |u: &Field3<f32>, work: &mut Work<f32>| {
-            let Work { r, z, p, .. } = work;
-            plan.residual_precondition(&op, fixed, block_inv, diag_inv, bias, u, r, z, p, exec)
-        };
-        let (rr, mut rz) = start(u, work);
-        if reference <= flush_floor::<f32>() || !reference.is_finite() {
-            for &p in cells {
-                let p = p as usize;
-                for a in 0..3 {
-                    if fixed[p] & (1 << a) == 0 {
-                        u.c[a][p] = 0.0;
-                    }
-                }
-            }
-            return SolveReport {
-                iterations: 0,
-                relative_residual: if reference.is_finite() { 0.0 } else { f64::NAN },
-                converged: reference.is_finite(),
-                saturated: 0,
-            };
-        }
-        let mut rel = rr.sqrt() / reference;
-        let mut it = 0;
-        let mut restarts = 0;
-        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
-            restarts += 1;
-            let mut broke_down = false;
-            while it < opts.max_iterations {
-                it += 1;
-                let pq = plan.apply_dot(&op, fixed, &work.p, &mut work.q, exec);
-                if pq <= 0.0 || !pq.is_finite() {
-                    broke_down = true;
-                    break;
-                }
-                let alpha = rz / pq;
-                let (rr, rz_new) = plan.cg_update(
-                    tpl,
-                    block_inv,
-                    diag_inv,
-                    fixed,
-                    alpha as f32,
-                    &work.p,
-                    &work.q,
-                    u,
-                    &mut work.r,
-                    &mut work.z,
-                    exec,
-                );
-                rel = rr.sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() || it >= opts.max_iterations {
-                    // (No new direction after the budget's last step.)
-                    break;
-                }
-                let beta = rz_new / rz;
-                rz = rz_new;
-                plan.xpby(&work.z, beta as f32, &mut work.p, exec);
-            }
-            if !broke_down && rel.is_finite() && rel > opts.tolerance {
-                // The budget is spent (a haptic tick's usual end): the
-                // recurrence's residual is reported, and the true one,
-                // which only a restart would use, costs no operator apply.
-                break;
-            }
-            // Converged by the recurrence, or broke down: the true
-            // residual confirms (and restarts from it, with z and p).
-            let (rr, rz0) = start(u, work);
-            rz = rz0;
-            rel = rr.sqrt() / reference;
-            if broke_down || !rel.is_finite() {
-                break;
-            }
-        }
-        let saturated = self.saturate();
-        SolveReport {
-            iterations: it,
-            relative_residual: rel,
-            converged: rel <= opts.tolerance,
-            saturated,
-        }
     }
 }
 
