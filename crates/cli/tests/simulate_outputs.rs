@@ -696,14 +696,7 @@ output_every = 0.01
     ok(&simulate(&file, &out, &["--no-vtk"]));
 
     let m = Material::from_young_poisson(1800.0, 0.45, 1000.0, 100.0).unwrap();
-    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], m).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(0.005, [8, 8, 4], m);
     let mut cfg = SceneConfig::new(0.005);
     cfg.device = DeviceSpec::falcon();
     cfg.solve = SolveOptions {
@@ -812,14 +805,7 @@ physics_period = 0.005
     assert_eq!(s["solve"]["method"], "mgcg");
 
     let m = Material::from_young_poisson(1800.0, 0.45, 1000.0, 100.0).unwrap();
-    let grid = Grid::new_box([0.0; 3], 0.005, [8, 8, 4], m).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(0.005, [8, 8, 4], m);
     let mut cfg = SceneConfig::new(0.005);
     cfg.device = DeviceSpec::falcon();
     cfg.solve = SolveOptions {

@@ -341,12 +341,7 @@ impl<T: Real> Cnn<T> {
     }
 
     pub(crate) fn operator(&self) -> Operator<'_, T> {
-        Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        }
+        Operator::new(&self.effective, &self.tpl, &self.lattice)
     }
 
     /// The fast kernels' plan of this network (its runs, chunks and
@@ -662,10 +657,7 @@ impl<T: Real> Cnn<T> {
     /// Elastic strain energy `u^T K u / 2` plus kinetic energy
     /// `v^T M v / 2` (J).
     pub fn energy_j(&self) -> f64 {
-        let op = Operator {
-            table: &self.elastic,
-            ..self.operator()
-        };
+        let op = self.operator().with_table(&self.elastic);
         let mut e = 0.0;
         for &p in &self.lattice.cells {
             let p = p as usize;

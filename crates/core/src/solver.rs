@@ -251,12 +251,7 @@ impl<T: Real> Cnn<T> {
                 },
             );
         }
-        let vop = Operator {
-            table: &self.viscous,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
+        let vop = Operator::new(&self.viscous, &self.tpl, &self.lattice);
         let fast = self.fast;
         let done = fast
             && step_bias_fast(
@@ -310,12 +305,7 @@ impl<T: Real> Cnn<T> {
         self.bias.copy_from(&self.force);
         let omega = T::of(self.jacobi_omega());
         kernel::Sweep {
-            op: Operator {
-                table: &self.effective,
-                tpl: &self.tpl,
-                offsets: &self.lattice.offsets,
-                cells: &self.lattice.cells,
-            },
+            op: self.operator(),
             block_inv: &self.block_inv,
             diag_inv: &self.diag_inv,
             fixed: &self.fixed,
@@ -394,12 +384,7 @@ impl<T: Real> Cnn<T> {
                 };
             }
         }
-        let op = Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
+        let op = Operator::new(&self.effective, &self.tpl, &self.lattice);
         kernel::residual(&op, &self.fixed, &self.bias, &self.work.z, &mut self.work.q).sqrt()
     }
 
@@ -445,6 +430,21 @@ impl<T: Real> Cnn<T> {
     /// The reference kernels over this network, its displacement and its
     /// Krylov vectors, borrowed apart.
     fn reference_kernels(&mut self) -> (krylov::Reference<'_, T>, &mut Field3<T>, &mut Work<T>) {
+        let (k, _, u, work) = self.krylov_parts();
+        (k, u, work)
+    }
+
+    /// The reference kernels, the fast plan with its executor, the
+    /// displacement and the Krylov vectors, borrowed apart.
+    #[allow(clippy::type_complexity)]
+    fn krylov_parts(
+        &mut self,
+    ) -> (
+        krylov::Reference<'_, T>,
+        (&Plan, &dyn Executor),
+        &mut Field3<T>,
+        &mut Work<T>,
+    ) {
         let Self {
             work,
             state,
@@ -455,21 +455,18 @@ impl<T: Real> Cnn<T> {
             tpl,
             effective,
             lattice,
+            plan,
+            exec,
             ..
         } = self;
         let k = krylov::Reference {
-            op: Operator {
-                table: effective,
-                tpl,
-                offsets: &lattice.offsets,
-                cells: &lattice.cells,
-            },
+            op: Operator::new(effective, tpl, lattice),
             fixed,
             bias,
             block_inv,
             diag_inv,
         };
-        (k, &mut state.u, work)
+        (k, (plan, exec.get()), &mut state.u, work)
     }
 
     /// Largest eigenvalue of `D^-1 K` by power iteration (for the Jacobi
@@ -478,12 +475,7 @@ impl<T: Real> Cnn<T> {
         if let Some(w) = self.omega {
             return w;
         }
-        let op = Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
+        let op = Operator::new(&self.effective, &self.tpl, &self.lattice);
         let cells = &self.lattice.cells;
         let work = &mut self.work;
         // Deterministic pseudo-random start.
@@ -575,12 +567,7 @@ impl<T: Real> Cnn<T> {
             let rr = if let Some(c) = self.fast_f32() {
                 c.residual_fast()
             } else {
-                let op = Operator {
-                    table: &self.effective,
-                    tpl: &self.tpl,
-                    offsets: &self.lattice.offsets,
-                    cells: &self.lattice.cells,
-                };
+                let op = Operator::new(&self.effective, &self.tpl, &self.lattice);
                 kernel::residual(
                     &op,
                     &self.fixed,
@@ -741,12 +728,7 @@ impl Cnn<f32> {
         } = self;
         FastSweep {
             sweep: kernel::Sweep {
-                op: Operator {
-                    table: effective,
-                    tpl,
-                    offsets: &lattice.offsets,
-                    cells: &lattice.cells,
-                },
+                op: Operator::new(effective, tpl, lattice),
                 block_inv,
                 diag_inv,
                 fixed,
@@ -792,12 +774,7 @@ fn apply_precondition_fast<T: Real>(
     ) else {
         return false;
     };
-    let fop = Operator {
-        table,
-        tpl: op.tpl,
-        offsets: op.offsets,
-        cells: op.cells,
-    };
+    let fop = op.with_table(table);
     plan.apply_masked(&fop, fixed, p, q, exec);
     plan.precondition(op.tpl, bi, di, fixed, q, z, exec);
     true
@@ -833,12 +810,7 @@ fn step_bias_fast<T: Real>(
     ) else {
         return false;
     };
-    let op = Operator {
-        table,
-        tpl: vop.tpl,
-        offsets: vop.offsets,
-        cells: vop.cells,
-    };
+    let op = vop.with_table(table);
     plan.step_bias(
         &op,
         mass,
@@ -856,12 +828,7 @@ fn step_bias_fast<T: Real>(
 impl Cnn<f32> {
     /// `r = b - K u` on the fast path; `||r||^2`.
     fn residual_fast(&mut self) -> f64 {
-        let op = Operator {
-            table: &self.effective,
-            tpl: &self.tpl,
-            offsets: &self.lattice.offsets,
-            cells: &self.lattice.cells,
-        };
+        let op = Operator::new(&self.effective, &self.tpl, &self.lattice);
         self.plan.residual(
             &op,
             &self.fixed,
@@ -888,37 +855,16 @@ impl Cnn<f32> {
     /// The fast kernels over this network, its displacement and its Krylov
     /// vectors, borrowed apart.
     fn fast_kernels(&mut self) -> (krylov::Fast<'_>, &mut Field3<f32>, &mut Work<f32>) {
-        let Self {
-            work,
-            state,
-            fixed,
-            bias,
-            block_inv,
-            diag_inv,
-            tpl,
-            effective,
-            lattice,
-            plan,
-            exec,
-            ..
-        } = self;
-        let k = krylov::Fast {
-            kernels: krylov::Reference {
-                op: Operator {
-                    table: effective,
-                    tpl,
-                    offsets: &lattice.offsets,
-                    cells: &lattice.cells,
-                },
-                fixed,
-                bias,
-                block_inv,
-                diag_inv,
+        let (kernels, (plan, exec), u, work) = self.krylov_parts();
+        (
+            krylov::Fast {
+                kernels,
+                plan,
+                exec,
             },
-            plan,
-            exec: exec.get(),
-        };
-        (k, &mut state.u, work)
+            u,
+            work,
+        )
     }
 
     /// [`Cnn::reference_norm`] on the fast path, without an operator

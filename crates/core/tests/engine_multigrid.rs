@@ -17,15 +17,7 @@ use hapticell_core::{
 /// face x = 0, pressed on a top patch.
 fn model<T: Real>(n: [usize; 3]) -> Cnn<T> {
     let h = 0.01;
-    let grid = Grid::new_box([0.0; 3], h, n, Material::liver()).unwrap();
-    let mut cnn = Cnn::<T>::new(grid, CnnParams::default()).unwrap();
-    let bottom = Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    };
-    for c in cnn.cells_in(&bottom) {
-        cnn.fix(c, Components::ALL, [0.0; 3]);
-    }
+    let mut cnn = hapticell_testkit::block_on_table::<T>(h, n, Material::liver());
     let side = Region::Box {
         min: [-1.0; 3],
         max: [1e-9, 1.0, 1.0],

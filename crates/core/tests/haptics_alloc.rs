@@ -3,8 +3,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, InjectedFault, SceneConfig};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 
 struct Counting;
 
@@ -34,14 +34,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn ticks_allocate_nothing() {
     let h = 0.006;
-    let grid = Grid::new_box([0.0; 3], h, [10, 10, 5], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f32>(h, [10, 10, 5], Material::liver());
     let mut cfg = SceneConfig::new(0.01);
     cfg.solve.max_iterations = 10;
     let mut scene = HapticScene::new(cnn, cfg).unwrap();

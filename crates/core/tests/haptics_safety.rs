@@ -8,21 +8,12 @@ use hapticell_core::haptics::{
     CouplingConfig, DeviceSpec, Fault, HapticScene, HoldMode, InjectedFault, MIN_TICK_ITERATIONS,
     SceneConfig, SceneError, StepMode,
 };
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Method, NodeId, Region};
+use hapticell_core::{Cnn, Components, Material, Method, NodeId, Region};
 use haptics_common::len;
 use proptest::prelude::*;
 
 fn block(mat: Material, h: f64) -> Cnn<f32> {
-    let grid = Grid::new_box([0.0; 3], h, [6, 6, 3], mat).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    let base = Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    };
-    for n in cnn.cells_in(&base) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
-    cnn
+    hapticell_testkit::block_on_table(h, [6, 6, 3], mat)
 }
 
 proptest! {

@@ -6,21 +6,14 @@
 use std::cell::Cell;
 use std::time::Instant;
 
+use hapticell_core::Material;
 use hapticell_core::haptics::{
     Fault, HapticScene, InjectedFault, SceneConfig, Stage, StageClock, StageTimes,
 };
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 
 /// An 8 x 8 x 4 cm box of liver (1 cm cubes), bottom fixed, 1 cm tool.
 fn scene() -> HapticScene<f64> {
-    let grid = Grid::new_box([0.0; 3], 0.01, [8, 8, 4], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(0.01, [8, 8, 4], Material::liver());
     HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap()
 }
 

@@ -11,7 +11,7 @@
 use hapticell_core::haptics::{
     HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, TickOutput, TwoRateScene,
 };
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region, SolveOptions};
+use hapticell_core::{Material, SolveOptions};
 
 const H: f64 = 0.005;
 const DT: f64 = 1e-3;
@@ -30,15 +30,7 @@ fn scene() -> HapticScene<f64> {
 fn scene_with(solve: SolveOptions) -> HapticScene<f64> {
     // 5 x 5 x 2.5 cm of soft Kelvin-Voigt tissue, its bottom fixed.
     let mat = Material::from_young_poisson(3000.0, 0.45, 1000.0, 30.0).unwrap();
-    let grid = Grid::new_box([0.0; 3], H, [10, 10, 5], mat).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    let base = Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    };
-    for n in cnn.cells_in(&base) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(H, [10, 10, 5], mat);
     let mut cfg = SceneConfig::new(TOOL_R);
     cfg.solve = solve;
     HapticScene::new(cnn, cfg).unwrap()

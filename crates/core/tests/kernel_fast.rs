@@ -442,14 +442,7 @@ fn chunks_are_fixed_and_disjoint() {
 /// partly fixed (roller) side, a contact patch.
 fn model() -> Cnn<f32> {
     let (n, h) = ([21usize, 9, 7], 0.005);
-    let grid = Grid::new_box([0.0; 3], h, n, Material::liver()).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    for c in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 1e-9],
-    }) {
-        cnn.fix(c, Components::ALL, [0.0; 3]);
-    }
+    let mut cnn = hapticell_testkit::block_on_table::<f32>(h, n, Material::liver());
     for c in cnn.cells_in(&Region::Box {
         min: [-1.0; 3],
         max: [1e-9, 1.0, 1.0],

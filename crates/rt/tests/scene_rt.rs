@@ -6,8 +6,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, SceneConfig, Stage};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 use hapticell_rt::clock::{PinPolicy, RtPolicy};
 use hapticell_rt::device::{ScriptedDevice, Trajectory};
 use hapticell_rt::record::{Recording, replay};
@@ -54,14 +54,7 @@ fn hook(e: ThreadEvent) {
 
 /// An 8 x 8 x 4 cm box of liver (1 cm cubes), bottom fixed.
 fn scene() -> SceneSim<f64> {
-    let grid = Grid::new_box([0.0; 3], 0.01, [8, 8, 4], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(0.01, [8, 8, 4], Material::liver());
     SceneSim::new(
         HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap(),
         "box",

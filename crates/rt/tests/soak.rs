@@ -19,8 +19,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, SceneConfig};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 use hapticell_rt::device::{Device, ScriptedDevice, TickClock, Trajectory};
 use hapticell_rt::safety::{FLAG_DEVICE_OK, SafetyConfig, TickInput, TickLogic};
 use hapticell_rt::scene::SceneSim;
@@ -72,14 +72,7 @@ fn rss_bytes() -> Option<u64> {
 
 /// A 4 x 4 x 3 cm box of liver at 1 cm (100 cells), bottom fixed.
 fn scene() -> SceneSim<f64> {
-    let grid = Grid::new_box([0.0; 3], 0.01, [4, 4, 3], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f64>(0.01, [4, 4, 3], Material::liver());
     SceneSim::new(
         HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap(),
         "soak box",

@@ -8,8 +8,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
+use hapticell_core::Material;
 use hapticell_core::haptics::{HapticScene, SceneConfig};
-use hapticell_core::{Cnn, CnnParams, Components, Grid, Material, Region};
 use hapticell_rt::device::DeviceInput;
 use hapticell_rt::scene::SceneSim;
 use hapticell_rt::sim::{SimOutput, Simulation};
@@ -48,14 +48,7 @@ static GLOBAL: Counting = Counting;
 /// A 12 x 10 x 5 cm box of liver (5 mm cubes: 4,000+ nodes, several
 /// chunks), f32, bottom fixed.
 fn scene(threads: usize) -> SceneSim<f32> {
-    let grid = Grid::new_box([0.0; 3], 0.005, [24, 20, 10], Material::liver()).unwrap();
-    let mut cnn = Cnn::<f32>::new(grid, CnnParams::default()).unwrap();
-    for n in cnn.cells_in(&Region::Box {
-        min: [-1.0; 3],
-        max: [1.0, 1.0, 0.0],
-    }) {
-        cnn.fix(n, Components::ALL, [0.0; 3]);
-    }
+    let cnn = hapticell_testkit::block_on_table::<f32>(0.005, [24, 20, 10], Material::liver());
     assert!(cnn.plan().chunks() > 2, "{} chunks", cnn.plan().chunks());
     let scene = HapticScene::new(cnn, SceneConfig::new(0.01)).unwrap();
     SceneSim::with_threads(scene, "box", threads).unwrap()

@@ -33,6 +33,37 @@ pub struct Operator<'a, T> {
     pub cells: &'a [u32],
 }
 
+impl<'a, T> Operator<'a, T> {
+    /// The operator of `table` with template ids `tpl` over `lattice`'s
+    /// cells and neighbour offsets.
+    pub fn new(
+        table: &'a [[T; TEMPLATE_LEN]],
+        tpl: &'a [u32],
+        lattice: &'a crate::lattice::Lattice,
+    ) -> Self {
+        Self {
+            table,
+            tpl,
+            offsets: &lattice.offsets,
+            cells: &lattice.cells,
+        }
+    }
+
+    /// The same cells, ids and offsets with another template table (of
+    /// another precision, or the elastic part alone).
+    pub fn with_table<'b, U>(&self, table: &'b [[U; TEMPLATE_LEN]]) -> Operator<'b, U>
+    where
+        'a: 'b,
+    {
+        Operator {
+            table,
+            tpl: self.tpl,
+            offsets: self.offsets,
+            cells: self.cells,
+        }
+    }
+}
+
 /// `(A x)_p` at one cell.
 #[inline(always)]
 pub fn apply_at<T: Real>(op: &Operator<'_, T>, x: &Field3<T>, p: usize) -> [T; 3] {

@@ -105,15 +105,7 @@ impl<'a, T: Real> View<'a, T> {
     fn fast(&self) -> Option<(&'a Plan, Operator<'a, f32>)> {
         let plan = self.plan?;
         let table = (self.table as &dyn Any).downcast_ref::<Vec<[f32; TEMPLATE_LEN]>>()?;
-        Some((
-            plan,
-            Operator {
-                table,
-                tpl: self.op.tpl,
-                offsets: self.op.offsets,
-                cells: self.op.cells,
-            },
-        ))
+        Some((plan, self.op.with_table(table)))
     }
 
     /// `z = D^-1 r` (masked).

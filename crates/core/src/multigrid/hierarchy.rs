@@ -106,12 +106,7 @@ impl<T: Real> LevelOps<T> {
     /// The level's view; with `fast`, f32 runs the fast kernels on `exec`.
     pub(crate) fn view<'a>(&'a self, fast: bool, exec: &'a dyn Executor) -> View<'a, T> {
         View {
-            op: Operator {
-                table: &self.table,
-                tpl: &self.tpl,
-                offsets: &self.lattice.offsets,
-                cells: &self.lattice.cells,
-            },
+            op: Operator::new(&self.table, &self.tpl, &self.lattice),
             table: &self.table,
             lattice: &self.lattice,
             fixed: &self.fixed,
@@ -367,15 +362,7 @@ fn to_ops<T: Real>(
         }));
     }
     let table: Vec<[T; TEMPLATE_LEN]> = table.iter().map(|t| t.map(T::of)).collect();
-    let plan = Plan::for_operator(
-        &Operator {
-            table: &table,
-            tpl,
-            offsets: &lat.offsets,
-            cells: &lat.cells,
-        },
-        &[],
-    );
+    let plan = Plan::for_operator(&Operator::new(&table, tpl, lat), &[]);
     LevelOps {
         lattice: lat.clone(),
         tpl: tpl.to_vec(),

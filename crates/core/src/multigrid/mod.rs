@@ -88,12 +88,7 @@ pub enum MgError {
 /// of its plan on its executor.
 pub(crate) fn fine_view<T: Real>(cnn: &Cnn<T>) -> cycle::View<'_, T> {
     cycle::View {
-        op: Operator {
-            table: &cnn.effective,
-            tpl: &cnn.tpl,
-            offsets: &cnn.lattice.offsets,
-            cells: &cnn.lattice.cells,
-        },
+        op: cnn.operator(),
         table: &cnn.effective,
         lattice: &cnn.lattice,
         fixed: &cnn.fixed,
@@ -128,12 +123,7 @@ pub(crate) fn fine_parts<T: Real>(
     } = cnn;
     (
         cycle::View {
-            op: Operator {
-                table: effective,
-                tpl,
-                offsets: &lattice.offsets,
-                cells: &lattice.cells,
-            },
+            op: Operator::new(effective, tpl, lattice),
             table: effective,
             lattice,
             fixed,
