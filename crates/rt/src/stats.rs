@@ -136,6 +136,53 @@ pub struct Percentiles {
     pub mean: f64,
 }
 
+impl Percentiles {
+    /// The percentiles of `samples` (any unit; the fields keep it), exact
+    /// (nearest rank); sorts them. NaN everywhere when empty.
+    ///
+    /// ```
+    /// use hapticell_rt::stats::Percentiles;
+    /// let p = Percentiles::of(&mut [3.0, 1.0, 2.0, 10.0]);
+    /// assert_eq!((p.p50, p.p99, p.max, p.mean), (2.0, 10.0, 10.0, 4.0));
+    /// ```
+    pub fn of(samples: &mut [f64]) -> Self {
+        samples.sort_by(f64::total_cmp);
+        let n = samples.len();
+        Self {
+            p50: nearest_rank(samples, 0.5),
+            p99: nearest_rank(samples, 0.99),
+            max: samples.last().copied().unwrap_or(f64::NAN),
+            mean: samples.iter().sum::<f64>() / n as f64,
+        }
+    }
+}
+
+/// The `q`-quantile (0..=1) of sorted values by nearest rank; NaN when
+/// empty.
+pub fn nearest_rank(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q.clamp(0.0, 1.0) * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+/// The median of `samples` (the mean of the middle two of an even count);
+/// sorts them. NaN when empty.
+///
+/// ```
+/// assert_eq!(hapticell_rt::stats::median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+/// ```
+pub fn median(samples: &mut [f64]) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    let n = samples.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => samples[n / 2],
+        _ => 0.5 * (samples[n / 2 - 1] + samples[n / 2]),
+    }
+}
+
 /// One [`Histogram`] per stage of the haptic tick
 /// ([`hapticell_core::haptics::timing::Stage`]); recording a tick's
 /// [`StageTimes`] is O(1) and never allocates.
@@ -199,6 +246,19 @@ pub struct StagePercentiles {
 }
 
 impl StagePercentiles {
+    /// The percentiles of each stage's samples, in [`Stage::ALL`]'s order
+    /// (sorts them).
+    pub fn of(samples: &mut [Vec<f64>; 5]) -> Self {
+        let [read, collide, step, react, render] = samples.each_mut().map(|v| Percentiles::of(v));
+        Self {
+            read,
+            collide,
+            step,
+            react,
+            render,
+        }
+    }
+
     /// The percentiles of `stage` (us).
     pub fn get(&self, stage: Stage) -> &Percentiles {
         match stage {

@@ -96,21 +96,6 @@ pub struct DemoArgs {
     pub quiet: bool,
 }
 
-/// The press-hold-release keyframes over `d` seconds for a tool of radius
-/// `r` over a surface at height `z_top` (node radius `rn`), `depth` deep.
-pub fn press_path(d: f64, x: f64, y: f64, z_contact: f64, depth: f64) -> Vec<[f64; 4]> {
-    let above = z_contact + 0.01;
-    let pressed = z_contact - depth;
-    vec![
-        [0.0, x, y, above],
-        [0.1 * d, x, y, above],
-        [0.4 * d, x, y, pressed],
-        [0.65 * d, x, y, pressed],
-        [0.9 * d, x, y, above],
-        [d, x, y, above],
-    ]
-}
-
 /// Opens the viewer on the built-in demo; `Ok(Some(why))` when it cannot
 /// be opened here (then the demo runs headless).
 #[cfg(feature = "viewer")]
@@ -175,8 +160,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let nodes = cnn.cell_count();
     let radius = 0.01;
     let z_contact = z_top + radius + 0.5 * h;
-    let keys = press_path(args.duration, cx, cy, z_contact, 0.006);
-    let path = Trajectory::from_keyframes(&keys).context("press path")?;
+    let path =
+        Trajectory::press(args.duration, [cx, cy], z_contact, 0.006).context("press path")?;
     // A recording replays bit for bit only single-rate (see `run`).
     let loops = if args.single_rate || args.record {
         Loops::SingleRate { threads: 1 }
@@ -204,6 +189,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         Loops::SingleRate { .. } => session::simulation(cnn, &scene, "demo liver", loops)?,
     };
     let spec = scene.device;
+    let keys = path.keyframes();
     let device = ScriptedDevice::new(path, spec, "press-hold-release");
     if !args.quiet {
         println!(

@@ -90,6 +90,39 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
+    /// A press, hold and release over `duration_s` at `xy_m`: the tool
+    /// waits 1 cm above `z_contact_m` (the tool centre's height at first
+    /// contact) for the first tenth, goes `depth_m` below it by 40%, holds
+    /// until 65%, is back up by 90% and waits there to the end (keyframes
+    /// linearly interpolated). The demo's press.
+    ///
+    /// ```
+    /// use hapticell_rt::device::Trajectory;
+    /// let t = Trajectory::press(10.0, [0.0, 0.0], 0.05, 0.006).unwrap();
+    /// assert_eq!(t.sample(0.0).0, [0.0, 0.0, 0.06]);
+    /// assert!((t.sample(5.0).0[2] - 0.044).abs() < 1e-12);
+    /// assert_eq!(t.end_s(), 10.0);
+    /// ```
+    pub fn press(
+        duration_s: f64,
+        xy_m: [f64; 2],
+        z_contact_m: f64,
+        depth_m: f64,
+    ) -> Result<Self, ScriptError> {
+        let d = duration_s;
+        let [x, y] = xy_m;
+        let above = z_contact_m + 0.01;
+        let pressed = z_contact_m - depth_m;
+        Self::from_keyframes(&[
+            [0.0, x, y, above],
+            [0.1 * d, x, y, above],
+            [0.4 * d, x, y, pressed],
+            [0.65 * d, x, y, pressed],
+            [0.9 * d, x, y, above],
+            [d, x, y, above],
+        ])
+    }
+
     /// From keyframes `[t, x, y, z]`, checked (finite, within
     /// [`MAX_TIME_S`] and [`MAX_COORDINATE_M`], times strictly increasing,
     /// at least one).
@@ -211,6 +244,15 @@ impl Trajectory {
         )
         .map_err(io)?;
         Self::parse(&text)
+    }
+
+    /// The keyframes `[t, x, y, z]` (s, m), as given.
+    pub fn keyframes(&self) -> Vec<[f64; 4]> {
+        self.t_s
+            .iter()
+            .zip(&self.p_m)
+            .map(|(&t, p)| [t, p[0], p[1], p[2]])
+            .collect()
     }
 
     /// Time of the last keyframe (s).
