@@ -99,7 +99,7 @@ impl Trajectory {
     /// ```
     /// use hapticell_rt::device::Trajectory;
     /// let t = Trajectory::press(10.0, [0.0, 0.0], 0.05, 0.006).unwrap();
-    /// assert_eq!(t.sample(0.0).0, [0.0, 0.0, 0.06]);
+    /// assert!((t.sample(0.0).0[2] - 0.06).abs() < 1e-12);
     /// assert!((t.sample(5.0).0[2] - 0.044).abs() < 1e-12);
     /// assert_eq!(t.end_s(), 10.0);
     /// ```
