@@ -43,7 +43,7 @@ use crate::field::Field3;
 use crate::kernel;
 use crate::real::Real;
 
-use super::cycle::View;
+use super::view::View;
 
 /// Fills the free components of the cells with deterministic pseudo-random
 /// values in `[-0.5, 0.5)`, zero at fixed components.

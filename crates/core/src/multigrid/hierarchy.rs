@@ -52,10 +52,11 @@ use crate::lattice::Lattice;
 use crate::real::Real;
 use crate::template::{CENTER, NEIGHBOURS, index_offset, offset_index};
 
-use super::MgError;
-use super::cycle::{DenseCholesky, Smoother, View};
+use super::dense::DenseCholesky;
 use super::elementwise::Layout;
+use super::error::MgError;
 use super::transfer::{coarse_count, weight_1d};
+use super::view::{View, fine_view};
 
 /// How to build a [`Hierarchy`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -172,8 +173,37 @@ pub struct Hierarchy<T: Real> {
     pub(crate) tuned_down_to: (f64, f64),
 }
 
-/// Largest number of coarsest-level unknowns solved densely.
-pub const MAX_DENSE_UNKNOWNS: usize = 4096;
+/// The smoother of the multigrid levels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Smoother {
+    /// Damped block Jacobi (the CNN cell update) with
+    /// `omega = omega_factor / lambda_max(D^-1 A)`.
+    Jacobi {
+        /// The damping relative to `1 / lambda_max`; below 2 for
+        /// convergence, about 4/3 for the best smoothing.
+        omega_factor: f64,
+    },
+    /// Chebyshev-accelerated block Jacobi on the interval
+    /// `[lower * lambda_max, upper * lambda_max]`; each smoothing step is
+    /// one Chebyshev step (one operator application).
+    Chebyshev {
+        /// Lower end of the smoothed interval relative to `lambda_max`.
+        lower: f64,
+        /// Upper end relative to `lambda_max` (a margin over the estimate).
+        upper: f64,
+    },
+}
+
+impl Default for Smoother {
+    fn default() -> Self {
+        Smoother::Chebyshev {
+            lower: 0.1,
+            upper: 1.1,
+        }
+    }
+}
+
+pub use super::dense::MAX_DENSE_UNKNOWNS;
 
 impl<T: Real> Hierarchy<T> {
     /// Builds the hierarchy of the static operator `K` of `cnn` for its
@@ -264,7 +294,7 @@ impl<T: Real> Hierarchy<T> {
         h.fine_lambda_max = {
             let n = cnn.lattice.len();
             let (mut a, mut b) = (Field3::zeros(n), Field3::zeros(n));
-            super::chebyshev::lambda_max(&super::fine_view(cnn), &mut a, &mut b, 20)
+            super::chebyshev::lambda_max(&fine_view(cnn), &mut a, &mut b, 20)
         };
         Ok(h)
     }

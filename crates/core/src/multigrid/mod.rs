@@ -41,98 +41,20 @@
 
 pub mod chebyshev;
 pub mod cycle;
+mod dense;
 pub(crate) mod elementwise;
+mod error;
 pub mod hierarchy;
 pub(crate) mod step;
 pub mod tick;
 pub mod transfer;
+pub(crate) mod view;
 
 #[cfg(test)]
 mod tests;
 
-use thiserror::Error;
-
-use crate::cnn::Cnn;
-use crate::field::Field3;
-use crate::kernel::Operator;
-use crate::real::Real;
-
-pub use cycle::Smoother;
+pub use error::MgError;
+pub use hierarchy::Smoother;
 pub use hierarchy::{Hierarchy, HierarchyOptions};
 pub use step::{COVER_CM, COVER_CV};
 pub use tick::{ResidualTicks, TickMethod, TickOptions, TickReport, TickSolver, residual_ticks};
-
-/// Why a hierarchy or a tick solver could not be built.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum MgError {
-    /// The options are out of range.
-    #[error("multigrid options: {0}")]
-    Options(&'static str),
-    /// The coarsest level is too large for its dense direct solve.
-    #[error(
-        "the coarsest multigrid level has {unknowns} unknowns, more than the {limit} a dense solve takes; allow more levels"
-    )]
-    CoarseTooLarge {
-        /// Unknowns of the coarsest level.
-        unknowns: usize,
-        /// The limit.
-        limit: usize,
-    },
-    /// Conjugate gradients needs a symmetric operator.
-    #[error("multigrid-preconditioned CG needs symmetric templates (hex), not fd")]
-    NotSymmetric,
-}
-
-/// The network's current operator as a multigrid level view.
-/// With [`Cnn::is_fast`] (the default) an f32 network runs the fast kernels
-/// of its plan on its executor.
-pub(crate) fn fine_view<T: Real>(cnn: &Cnn<T>) -> cycle::View<'_, T> {
-    cycle::View {
-        op: cnn.operator(),
-        table: &cnn.effective,
-        lattice: &cnn.lattice,
-        fixed: &cnn.fixed,
-        block_inv: &cnn.block_inv,
-        diag_inv: &cnn.diag_inv,
-        plan: cnn.fast.then_some(&cnn.plan),
-        exec: cnn.exec.get(),
-    }
-}
-
-/// The fine view, a right-hand side and the displacement, borrowed
-/// together: the bias of the current solve or step with `bias`, else the
-/// static one (the external force).
-pub(crate) fn fine_parts<T: Real>(
-    cnn: &mut Cnn<T>,
-    bias: bool,
-) -> (cycle::View<'_, T>, &Field3<T>, &mut Field3<T>) {
-    let Cnn {
-        effective,
-        tpl,
-        lattice,
-        fixed,
-        block_inv,
-        diag_inv,
-        force,
-        bias: step_bias,
-        state,
-        plan,
-        fast,
-        exec,
-        ..
-    } = cnn;
-    (
-        cycle::View {
-            op: Operator::new(effective, tpl, lattice),
-            table: effective,
-            lattice,
-            fixed,
-            block_inv,
-            diag_inv,
-            plan: fast.then_some(&*plan),
-            exec: exec.get(),
-        },
-        if bias { step_bias } else { force },
-        &mut state.u,
-    )
-}

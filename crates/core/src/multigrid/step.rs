@@ -30,9 +30,10 @@ use crate::real::Real;
 use crate::solver::{MAX_CG_RESTARTS, SolveOptions, SolveReport, flush_floor};
 use crate::template::TemplateKind;
 
-use super::cycle::{View, WorkCount, vcycle_fine};
+use super::cycle::vcycle_fine;
 use super::elementwise;
-use super::{Hierarchy, HierarchyOptions, fine_parts};
+use super::hierarchy::{Hierarchy, HierarchyOptions};
+use super::view::{View, WorkCount, fine_parts, fine_view};
 
 /// Hierarchies kept per network: a BDF1 start and the BDF2 steps after it.
 const CACHED: usize = 2;
@@ -236,7 +237,7 @@ impl<T: Real> Cnn<T> {
             // coefficients it has seen, taken to hold between them.
             let n = self.lattice.len();
             let (mut a, mut b) = (Field3::zeros(n), Field3::zeros(n));
-            let lmax = super::chebyshev::lambda_max(&super::fine_view(self), &mut a, &mut b, 20);
+            let lmax = super::chebyshev::lambda_max(&fine_view(self), &mut a, &mut b, 20);
             h.fine_lambda_max = h.fine_lambda_max.max(lmax);
             h.tuned_down_to = (lv.min(cv), lm.min(cm));
         }

@@ -8,7 +8,8 @@
 
 use super::elementwise::{self, Layout};
 use super::transfer::{prolong_add, prolong_add_rows, restrict, restrict_rows};
-use super::{Hierarchy, HierarchyOptions, fine_view};
+use super::view::fine_view;
+use super::{Hierarchy, HierarchyOptions};
 use crate::field::Field3;
 use crate::kernel::{self, Mask};
 use crate::lattice::Lattice;

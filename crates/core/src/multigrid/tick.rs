@@ -33,10 +33,12 @@ use crate::real::Real;
 use crate::template::TemplateKind;
 
 use super::chebyshev::{ChebyshevState, lanczos_bounds};
-use super::cycle::{WorkCount, vcycle_fine};
+use super::cycle::vcycle_fine;
 use super::elementwise::{self, Layout};
+use super::error::MgError;
+use super::hierarchy::{Hierarchy, HierarchyOptions};
 use super::step::{Iteration, MgCgVectors, mgcg_iteration};
-use super::{Hierarchy, HierarchyOptions, MgError, fine_parts, fine_view};
+use super::view::{WorkCount, fine_parts, fine_view};
 
 /// The relaxation a [`TickSolver`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
