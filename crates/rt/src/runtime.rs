@@ -422,6 +422,8 @@ impl LoopStats {
 /// snapshots for viewers.
 struct TickIo {
     device: Box<dyn Device>,
+    /// A sample older than this (ns) is a silent device's.
+    silent_ns: u64,
     tx: Producer<Msg>,
     tool_w: Writer<ToolSnapshot>,
     field_w: Option<Writer<FieldSnapshot>>,
@@ -536,6 +538,7 @@ pub fn start(
         .spawn(move || {
             let io = TickIo {
                 device,
+                silent_ns: (cfg.safety.silent_timeout_s * 1e9) as u64,
                 tx,
                 tool_w,
                 field_w,
@@ -761,10 +764,9 @@ fn run_tick(
     cfg: &RunConfig,
     tc: &TickClock,
 ) -> TickOutcome {
-    let silent_ns = (cfg.safety.silent_timeout_s * 1e9) as u64;
     let sample = io.device.read(tc);
     let mut flags = 0;
-    if sample.age_ns <= silent_ns {
+    if sample.age_ns <= io.silent_ns {
         flags |= FLAG_DEVICE_OK;
     }
     if stats.pending_fault {

@@ -35,11 +35,39 @@ use std::sync::Arc;
 use hapticell_core::exec::ExecHandle;
 use hapticell_core::haptics::HapticScene;
 use hapticell_core::haptics::timing::StageTimes;
-use hapticell_core::{Material, Real};
+use hapticell_core::{Cnn, Material, Real};
 
 use crate::device::DeviceInput;
 use crate::sim::{SimOutput, Simulation, TissueState};
 use crate::workers::{Pool, PoolError};
+/// The external loads a reset restores: a scenario's loads, kept when the
+/// simulation is built, so that a reset also clears what a fault (a NaN
+/// written into a load) or a client left in them.
+#[derive(Debug, Clone, Default)]
+pub struct RestLoads {
+    loads_n: Vec<(hapticell_core::NodeId, [f64; 3])>,
+}
+
+impl RestLoads {
+    /// The nonzero nodal forces (N) of `cnn` now.
+    pub fn of<T: Real>(cnn: &Cnn<T>) -> Self {
+        Self {
+            loads_n: cnn
+                .cells()
+                .map(|n| (n, cnn.force(n)))
+                .filter(|(_, f)| *f != [0.0; 3])
+                .collect(),
+        }
+    }
+
+    /// Puts them back: every other force cleared.
+    pub fn restore<T: Real>(&self, cnn: &mut Cnn<T>) {
+        cnn.clear_forces();
+        for &(n, f) in &self.loads_n {
+            cnn.set_force(n, f);
+        }
+    }
+}
 
 /// A [`HapticScene`] as the runtime's simulation.
 #[derive(Debug, Clone)]
@@ -49,7 +77,7 @@ pub struct SceneSim<T: Real> {
     pool: Option<Arc<Pool>>,
     runaway_check: bool,
     /// The scenario's non-zero external loads (N), restored by a reset.
-    rest_loads_n: Vec<(hapticell_core::NodeId, [f64; 3])>,
+    rest_loads: RestLoads,
     /// The stage times of the last tick (ns).
     last_stage_times: StageTimes,
     /// Held cells and indentation (m) of the last tick.
@@ -67,7 +95,7 @@ impl<T: Real> SceneSim<T> {
             label: label.into(),
             pool: None,
             runaway_check: true,
-            rest_loads_n: Vec::new(),
+            rest_loads: RestLoads::default(),
             last_stage_times: StageTimes::default(),
             last_contact: (0, 0.0),
         };
@@ -79,12 +107,7 @@ impl<T: Real> SceneSim<T> {
     /// restores (call it after changing loads through
     /// [`SceneSim::scene_mut`] between runs).
     pub fn keep_current_loads(&mut self) {
-        let cnn = self.scene.cnn();
-        self.rest_loads_n = cnn
-            .cells()
-            .map(|n| (n, cnn.force(n)))
-            .filter(|(_, f)| *f != [0.0; 3])
-            .collect();
+        self.rest_loads = RestLoads::of(self.scene.cnn());
     }
 
     /// Whether a saturated output (a runaway state) counts as a fault (on
@@ -157,11 +180,7 @@ impl<T: Real> Simulation for SceneSim<T> {
         // The scene's reset keeps the loads (they are the scenario's), so
         // a NaN written into one would survive it: put them back too.
         self.scene.reset();
-        let cnn = self.scene.cnn_mut();
-        cnn.clear_forces();
-        for &(n, f) in &self.rest_loads_n {
-            cnn.set_force(n, f);
-        }
+        self.rest_loads.restore(self.scene.cnn_mut());
     }
 
     fn nodes(&self) -> usize {

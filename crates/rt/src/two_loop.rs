@@ -61,6 +61,7 @@ use hapticell_core::{Material, Method, Real};
 use serde::Serialize;
 
 use crate::device::DeviceInput;
+use crate::scene::RestLoads;
 use crate::sim::{SimOutput, Simulation, TissueState};
 use crate::stats::{Histogram, Percentiles};
 use crate::triple::{self, Reader, Writer};
@@ -255,13 +256,7 @@ impl TwoLoopSim {
         prepare(&mut scene, &config);
         let renderer = ForceRenderer::for_scene(&scene);
         let nodes = scene.cnn().cell_count();
-        let rest_loads: Vec<_> = {
-            let cnn = scene.cnn();
-            cnn.cells()
-                .map(|n| (n, cnn.force(n)))
-                .filter(|(_, f)| *f != [0.0; 3])
-                .collect()
-        };
+        let rest_loads = RestLoads::of(scene.cnn());
         let (model_w, models) = triple::triple_buffer(Published::default());
         let (tool, tool_r) = triple::triple_buffer([f64::NAN; 3]);
         let (field_w, field) = triple::triple_buffer(vec![0.0f32; 3 * nodes]);
@@ -443,7 +438,7 @@ struct PhysicsLoop<T: Real> {
     tool: Reader<[f64; 3]>,
     field: Writer<Vec<f32>>,
     shared: Arc<Shared>,
-    rest_loads: Vec<(hapticell_core::NodeId, [f64; 3])>,
+    rest_loads: RestLoads,
     materials: Receiver<(u16, Material)>,
     config: TwoLoopConfig,
     threads: usize,
@@ -545,11 +540,7 @@ fn apply_requests<T: Real>(p: &mut PhysicsLoop<T>, epoch: &mut u64) -> bool {
     if reset {
         *epoch = want;
         p.physics.reset();
-        let cnn = p.physics.scene_mut().cnn_mut();
-        cnn.clear_forces();
-        for &(n, f) in &p.rest_loads {
-            cnn.set_force(n, f);
-        }
+        p.rest_loads.restore(p.physics.scene_mut().cnn_mut());
     }
     let mut changed = false;
     while let Ok((id, m)) = p.materials.try_recv() {

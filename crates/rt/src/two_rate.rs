@@ -31,10 +31,10 @@
 
 use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{HapticScene, TwoRateScene};
-use hapticell_core::{Material, Method, NodeId, Real};
+use hapticell_core::{Material, Method, Real};
 
 use crate::device::DeviceInput;
-use crate::scene::copy_field;
+use crate::scene::{RestLoads, copy_field};
 use crate::sim::{SimOutput, Simulation, TissueState};
 
 /// A [`TwoRateScene`] as the runtime's simulation: physics every
@@ -44,7 +44,7 @@ pub struct TwoRateSim<T: Real> {
     scene: TwoRateScene<T>,
     label: String,
     /// The scenario's non-zero external loads (N), restored by a reset.
-    rest_loads_n: Vec<(NodeId, [f64; 3])>,
+    rest_loads: RestLoads,
     last_stage_times: StageTimes,
     last: (usize, f64, Option<hapticell_core::haptics::Fault>),
     dt_s: f64,
@@ -55,17 +55,11 @@ impl<T: Real> TwoRateSim<T> {
     /// it holds now) stepped every `period_ticks` haptic ticks (at least
     /// 1); `label` names it in reports.
     pub fn new(scene: HapticScene<T>, period_ticks: u32, label: impl Into<String>) -> Self {
-        let rest_loads_n = {
-            let cnn = scene.cnn();
-            cnn.cells()
-                .map(|n| (n, cnn.force(n)))
-                .filter(|(_, f)| *f != [0.0; 3])
-                .collect()
-        };
+        let rest_loads = RestLoads::of(scene.cnn());
         Self {
             scene: TwoRateScene::new(scene, period_ticks),
             label: label.into(),
-            rest_loads_n,
+            rest_loads,
             last_stage_times: StageTimes::default(),
             last: (0, 0.0, None),
             dt_s: 0.0,
@@ -119,11 +113,8 @@ impl<T: Real> Simulation for TwoRateSim<T> {
 
     fn reset(&mut self) {
         self.scene.reset();
-        let cnn = self.scene.physics_mut().scene_mut().cnn_mut();
-        cnn.clear_forces();
-        for &(n, f) in &self.rest_loads_n {
-            cnn.set_force(n, f);
-        }
+        self.rest_loads
+            .restore(self.scene.physics_mut().scene_mut().cnn_mut());
     }
 
     fn nodes(&self) -> usize {
