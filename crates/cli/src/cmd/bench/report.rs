@@ -54,6 +54,14 @@ pub struct MachineEnd {
     pub load_average: Option<[f64; 3]>,
 }
 
+/// The 1, 5 and 15-minute load averages as text.
+fn load_text(l: Option<[f64; 3]>) -> String {
+    l.map_or_else(
+        || "unknown".into(),
+        |l| format!("{:.2} {:.2} {:.2}", l[0], l[1], l[2]),
+    )
+}
+
 /// An optional figure as text: `-` when absent.
 fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(|| "-".into(), |v| v.to_string())
@@ -118,21 +126,23 @@ impl Report {
         if let Some(m) = &self.memory {
             table_memory(&mut s, m);
         }
+        let _ = writeln!(
+            s,
+            "\nload average at the end: {}",
+            load_text(self.machine_end.load_average)
+        );
         s
     }
 
     /// The machine line and the multiply-add peak.
     fn table_machine(&self, s: &mut String) {
         let m = &self.machine;
-        let load = m.load_average.map_or_else(
-            || "unknown".into(),
-            |l| format!("{:.2} {:.2} {:.2}", l[0], l[1], l[2]),
-        );
         let _ = writeln!(
             s,
-            "machine: {} cpus, {}, load average {load}",
+            "machine: {} cpus, {}, load average {}",
             m.cpus,
             m.cpu_model.as_deref().unwrap_or("unknown cpu"),
+            load_text(m.load_average)
         );
         if self.quick {
             let _ = writeln!(s, "(--quick: small cases, the numbers mean nothing)");
