@@ -65,9 +65,11 @@
 //!
 //! A new model changes the force at a given position by what the tissue
 //! did during the step (relaxation, newly engaged cells). The renderer
-//! blends: for [`ForceRenderer::set_blend_ticks`] ticks after a model
-//! arrives the force is `(1 - a) F_old(c) + a F_new(c)`, `a` rising
-//! linearly from `1/n` to 1, so the change is spread over a period.
+//! blends: for `n` ticks after a model arrives the force is `(1 - a)
+//! F_old(c) + a F_new(c)`, `a` rising linearly from `1/n` to 1, `n` the
+//! model's own period in ticks ([`ContactModel::period_s`],
+//! [`BLEND_PERIODS`]; [`ForceRenderer::set_blend_ticks`] fixes it), so the
+//! change is spread over the time until the next model.
 //!
 //! # Simulated time
 //!
@@ -121,6 +123,10 @@ pub const SECANT_SCALE_CELLS: f64 = 0.01;
 /// `dF/dd = 3 F / 2 d`), and above a flat punch's `1`.
 pub const HERTZ_MARGIN: f64 = 3.0;
 
+/// A new contact model is blended in over this many of its periods
+/// (module docs, "No staircase").
+pub const BLEND_PERIODS: f64 = 1.0;
+
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
 
@@ -137,6 +143,9 @@ pub struct ContactModel {
     pub step: u64,
     /// Simulated time at the end of the step (s).
     pub time_s: f64,
+    /// The step's time step (s): about when the next model arrives, and
+    /// what a renderer blends a new model in over.
+    pub period_s: f64,
     /// The tool centre the step used (m, scene frame).
     pub tool_m: [f64; 3],
     /// The tissue's force on the tool after the step (N, scene frame).
@@ -177,6 +186,7 @@ impl ContactModel {
     pub const EMPTY: Self = Self {
         step: 0,
         time_s: 0.0,
+        period_s: 0.0,
         tool_m: [0.0; 3],
         force_n: [0.0; 3],
         stiffness_n_per_m: [[0.0; 3]; 3],
@@ -354,6 +364,7 @@ impl<T: Real> PhysicsSide<T> {
         let mut m = ContactModel {
             step: self.steps,
             time_s: self.time_s,
+            period_s: dt_s,
             tool_m: tool_center_m,
             tool_velocity_m_s: v,
             relaxation_s: self.relaxation_s,
@@ -507,7 +518,9 @@ pub struct ForceRenderer {
     current: ContactModel,
     previous: ContactModel,
     since_new_ticks: u64,
-    blend_ticks: u32,
+    /// Ticks a new model is blended in over; `None`: over the model's
+    /// period.
+    blend_ticks: Option<u32>,
     last_raw_n: [f64; 3],
     last_tool_m: [f64; 3],
     in_contact: bool,
@@ -526,7 +539,7 @@ impl ForceRenderer {
             current: ContactModel::EMPTY,
             previous: ContactModel::EMPTY,
             since_new_ticks: 0,
-            blend_ticks: 1,
+            blend_ticks: None,
             last_raw_n: [0.0; 3],
             last_tool_m: [f64::NAN; 3],
             in_contact: false,
@@ -535,9 +548,11 @@ impl ForceRenderer {
         }
     }
 
-    /// Ticks over which a new model is blended in (at least 1: no blend).
+    /// Ticks over which a new model is blended in (at least 1: no blend);
+    /// by default each model is blended in over its own period
+    /// ([`ContactModel::period_s`]).
     pub fn set_blend_ticks(&mut self, ticks: u32) {
-        self.blend_ticks = ticks.max(1);
+        self.blend_ticks = Some(ticks.max(1));
     }
 
     /// The session metrics of the rendered force.
@@ -621,7 +636,12 @@ impl ForceRenderer {
         };
         let v = self.track_velocity(c, dt_s);
         let (f_new, touch_new) = self.current.force_at_moving(c, v);
-        let n = u64::from(self.blend_ticks);
+        let n = match self.blend_ticks {
+            Some(n) => u64::from(n),
+            None => (BLEND_PERIODS * self.current.period_s / dt_s)
+                .round()
+                .clamp(1.0, 1e6) as u64,
+        };
         let a = ((self.since_new_ticks + 1).min(n) as f64) / n as f64;
         let (raw, touch) = if a < 1.0 {
             let (f_old, touch_old) = self.previous.force_at_moving(c, v);
@@ -696,8 +716,7 @@ impl<T: Real> TwoRateScene<T> {
     /// force rendered every tick, new models blended over a period.
     pub fn new(scene: HapticScene<T>, period_ticks: u32) -> Self {
         let period_ticks = period_ticks.max(1);
-        let mut renderer = ForceRenderer::for_scene(&scene);
-        renderer.set_blend_ticks(period_ticks);
+        let renderer = ForceRenderer::for_scene(&scene);
         Self {
             physics: PhysicsSide::new(scene),
             renderer,
@@ -870,6 +889,50 @@ mod tests {
             clamp_eigenvalues([[f64::NAN; 3]; 3], 0.0, 1.0),
             [[0.0; 3]; 3]
         );
+    }
+
+    /// A new model is blended in over its own period, by default: a
+    /// 10 ms model at 1 ms ticks moves the force a tenth of the way on
+    /// its first tick and all of it by its tenth.
+    #[test]
+    fn a_new_model_is_blended_in_over_its_period() {
+        use crate::{CnnParams, Grid, Material};
+        let grid = Grid::new_box([0.0; 3], 0.01, [2, 2, 2], Material::liver()).unwrap();
+        let cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+        let scene = HapticScene::new(cnn, super::super::SceneConfig::new(0.005)).unwrap();
+        let mut r = ForceRenderer::for_scene(&scene);
+        let dt = 1e-3;
+        let device = [0.01, 0.01, 0.03];
+        let (_, c) = r.read(device, dt);
+        let model = |step, fz| ContactModel {
+            step,
+            period_s: 0.01,
+            tool_m: c,
+            force_n: [0.0, 0.0, fz],
+            held: 1,
+            ..ContactModel::EMPTY
+        };
+        let mut raw = |r: &mut ForceRenderer| {
+            let (ds, c) = r.read(device, dt);
+            r.render(ds, c, dt).raw_force_n[2]
+        };
+        r.set_model(&model(1, 1.0));
+        for _ in 0..10 {
+            raw(&mut r);
+        }
+        assert!((raw(&mut r) - 1.0).abs() < 1e-12);
+        r.set_model(&model(2, 2.0));
+        let first = raw(&mut r);
+        assert!((first - 1.1).abs() < 1e-9, "first blended tick {first}");
+        for _ in 0..8 {
+            raw(&mut r);
+        }
+        let tenth = raw(&mut r);
+        assert!((tenth - 2.0).abs() < 1e-12, "tenth tick {tenth}");
+        // A fixed blend overrides the model's period.
+        r.set_blend_ticks(1);
+        r.set_model(&model(3, 3.0));
+        assert!((raw(&mut r) - 3.0).abs() < 1e-12);
     }
 
     #[test]
