@@ -912,7 +912,7 @@ mod tests {
             held: 1,
             ..ContactModel::EMPTY
         };
-        let mut raw = |r: &mut ForceRenderer| {
+        let raw = |r: &mut ForceRenderer| {
             let (ds, c) = r.read(device, dt);
             r.render(ds, c, dt).raw_force_n[2]
         };
