@@ -185,7 +185,7 @@ pub struct BenchArgs {
 }
 
 /// Runs `hapticell bench`: the cases asked for, in order, into one
-/// [`Report`], printed as JSON, as BENCHMARKS.md or as a table.
+/// report, printed as JSON, as BENCHMARKS.md or as a table.
 pub fn run(args: BenchArgs) -> Result<()> {
     if args.memory_child {
         return memory_child(args.memory_nodes.unwrap_or(1_000_000));
