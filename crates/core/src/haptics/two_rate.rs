@@ -37,14 +37,24 @@
 //! tissue under a steady motion is the elastic contact stiffness (the
 //! viscous force `C v` is already in `F_k`) plus the stiffening from cells
 //! engaged as the tool goes deeper. `S` is therefore identified from the
-//! physics steps themselves, by a secant update: after each step with a
-//! tool motion `s = c_k - c_(k-1)` and a force change `y = -(F_k -
-//! F_(k-1))`, the symmetric rank-two (Powell-symmetric-Broyden) correction
-//! that makes `S s = y` is applied with the weight `|s|^2 / (|s|^2 + s_0^2)`
-//! (`s_0` = [`SECANT_SCALE_CELLS`] grid spacings: a tool at rest teaches
-//! nothing), and the eigenvalues are clamped to `[0, k_max]`, `k_max` the
-//! smaller of the device's largest stiffness and `n k_cell` for `n` held
-//! cells (`k_cell` below: a contact of many cells is softer than the sum
+//! physics steps themselves, in the frame of the force:
+//!
+//! ```text
+//! S = k_n n n^T + k_t (I - n n^T),     n = F_k / |F_k|
+//! ```
+//!
+//! a normal and a tangential stiffness. After each step with a tool
+//! motion `s` and a force change `y = -(F_k - F_(k-1))`, split into their
+//! parts along `n` (`s_n`, `y_n`) and across it (`s_t`, `y_t`), `k_n`
+//! moves towards the secant `y_n / s_n` with the weight `s_n^2 / (s_n^2 +
+//! s_0^2)` and `k_t` towards `(y_t . s_t) / |s_t|^2` with the weight
+//! `|s_t|^2 / (|s_t|^2 + s_0^2)` (`s_0` = [`SECANT_SCALE_CELLS`] grid
+//! spacings: a tool at rest teaches nothing). A full 3 x 3 secant would
+//! also take a sideways change of the force that the tool's motion does
+//! not explain (a cell released on one side) for a coupling, and turn the
+//! force sideways as the tool presses on. Both are clamped to
+//! `[0, k_max]`, `k_max` the smaller of the device's largest stiffness
+//! and `n k_cell` for `n` held cells (`k_cell` below: a contact of many cells is softer than the sum
 //! of their punch stiffnesses) and [`HERTZ_MARGIN`] `|F_k| / d` for the
 //! indentation `d` (a Hertzian contact has `dF/dd = 3 F / 2 d`), so the
 //! model never pushes the hand away harder than a renderable spring or
@@ -265,7 +275,12 @@ impl ContactModel {
 #[derive(Debug, Clone)]
 pub struct PhysicsSide<T: Real> {
     scene: HapticScene<T>,
-    stiffness: Mat3,
+    /// The contact stiffness along the force (N/m).
+    normal_n_per_m: f64,
+    /// The contact stiffness across the force (N/m).
+    tangential_n_per_m: f64,
+    /// The direction of the last nonzero force (unit).
+    normal: [f64; 3],
     last: Option<([f64; 3], [f64; 3])>,
     steps: u64,
     time_s: f64,
@@ -303,7 +318,9 @@ impl<T: Real> PhysicsSide<T> {
         };
         let relaxation_s = relaxation_time_s(scene.cnn());
         Self {
-            stiffness: [[0.0; 3]; 3],
+            normal_n_per_m: 0.0,
+            tangential_n_per_m: 0.0,
+            normal: [0.0, 0.0, 1.0],
             last: None,
             steps: 0,
             time_s: 0.0,
@@ -339,8 +356,7 @@ impl<T: Real> PhysicsSide<T> {
     /// Back to rest (the scene's reset) with a fresh stiffness estimate.
     pub fn reset(&mut self) {
         self.scene.reset();
-        self.stiffness = [[0.0; 3]; 3];
-        self.last = None;
+        self.forget_stiffness();
         self.last_tool_m = None;
     }
 
@@ -373,8 +389,7 @@ impl<T: Real> PhysicsSide<T> {
             ..ContactModel::EMPTY
         };
         if let Some(f) = out.fault {
-            self.stiffness = [[0.0; 3]; 3];
-            self.last = None;
+            self.forget_stiffness();
             m.fault = Some(f);
             return m;
         }
@@ -390,10 +405,9 @@ impl<T: Real> PhysicsSide<T> {
             let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v[a]);
             self.update_stiffness(g, f, out.contacts, out.indentation_m);
         } else {
-            self.stiffness = [[0.0; 3]; 3];
-            self.last = None;
+            self.forget_stiffness();
         }
-        m.stiffness_n_per_m = self.stiffness;
+        m.stiffness_n_per_m = self.stiffness();
         self.fill_patch(tool_center_m, &mut m);
         m
     }
@@ -411,39 +425,62 @@ impl<T: Real> PhysicsSide<T> {
         cap
     }
 
-    /// The secant update of `S` (module docs).
+    /// No contact: the stiffness estimate starts afresh.
+    fn forget_stiffness(&mut self) {
+        self.normal_n_per_m = 0.0;
+        self.tangential_n_per_m = 0.0;
+        self.last = None;
+    }
+
+    /// `S = k_n n n^T + k_t (I - n n^T)` (module docs).
+    fn stiffness(&self) -> Mat3 {
+        let (n, kn, kt) = (self.normal, self.normal_n_per_m, self.tangential_n_per_m);
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                let nn = n[i] * n[j];
+                kn * nn + kt * (f64::from(u8::from(i == j)) - nn)
+            })
+        })
+    }
+
+    /// The secant update of `k_n` and `k_t` (module docs).
     fn update_stiffness(&mut self, c: [f64; 3], f: [f64; 3], held: usize, indentation_m: f64) {
+        let len = norm(f);
+        if len > 0.0 {
+            self.normal = f.map(|x| x / len);
+        }
+        let cap = self.stiffness_cap(f, held, indentation_m);
         match self.last {
+            // First step in contact: the held cells as penalty cells along
+            // the force, until the secant knows better.
             None => {
-                // First step in contact: each held cell as one penalty
-                // cell along the force's direction, until the secant
-                // knows better.
-                let len = norm(f);
-                if len > 0.0 {
-                    let n = f.map(|x| x / len);
-                    let k = self.stiffness_cap(f, held, indentation_m);
-                    self.stiffness =
-                        std::array::from_fn(|i| std::array::from_fn(|j| k * n[i] * n[j]));
-                }
+                self.normal_n_per_m = if len > 0.0 { cap } else { 0.0 };
+                self.tangential_n_per_m = 0.0;
             }
             Some((c0, f0)) => {
-                let s = sub(c, c0);
-                let y = sub(f0, f);
-                let ss = dot(s, s);
-                if ss > 0.0 {
-                    let r = sub(y, mat_vec(&self.stiffness, s));
-                    let rs = dot(r, s);
-                    let w = ss / (ss + self.secant_scale_m * self.secant_scale_m);
-                    let mut k = self.stiffness;
-                    for i in 0..3 {
-                        for j in 0..3 {
-                            k[i][j] += w
-                                * ((r[i] * s[j] + s[i] * r[j]) / ss - rs * s[i] * s[j] / (ss * ss));
-                        }
-                    }
-                    let cap = self.stiffness_cap(f, held, indentation_m);
-                    self.stiffness = clamp_eigenvalues(k, 0.0, cap);
+                let (s, y, n) = (sub(c, c0), sub(f0, f), self.normal);
+                let s0 = self.secant_scale_m * self.secant_scale_m;
+                let (sn, yn) = (dot(s, n), dot(y, n));
+                if sn != 0.0 {
+                    let w = sn * sn / (sn * sn + s0);
+                    self.normal_n_per_m += w * (yn / sn - self.normal_n_per_m);
                 }
+                let st: [f64; 3] = std::array::from_fn(|a| s[a] - sn * n[a]);
+                let yt: [f64; 3] = std::array::from_fn(|a| y[a] - yn * n[a]);
+                let tt = dot(st, st);
+                if tt > 0.0 {
+                    let w = tt / (tt + s0);
+                    self.tangential_n_per_m += w * (dot(yt, st) / tt - self.tangential_n_per_m);
+                }
+                let clamp = |k: f64| {
+                    if k.is_finite() {
+                        k.clamp(0.0, cap)
+                    } else {
+                        0.0
+                    }
+                };
+                self.normal_n_per_m = clamp(self.normal_n_per_m);
+                self.tangential_n_per_m = clamp(self.tangential_n_per_m);
             }
         }
         self.last = Some((c, f));
@@ -798,51 +835,6 @@ impl<T: Real> TwoRateScene<T> {
     }
 }
 
-/// `k` with its eigenvalues clamped to `[lo, hi]` (symmetrised first),
-/// by cyclic Jacobi rotations.
-pub fn clamp_eigenvalues(k: Mat3, lo: f64, hi: f64) -> Mat3 {
-    let mut a: Mat3 = std::array::from_fn(|i| std::array::from_fn(|j| 0.5 * (k[i][j] + k[j][i])));
-    if !a.iter().flatten().all(|x| x.is_finite()) {
-        return [[0.0; 3]; 3];
-    }
-    let mut v: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    for _ in 0..32 {
-        let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
-        let scale = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
-        if off <= 1e-30 * scale.max(1e-300) {
-            break;
-        }
-        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            if a[p][q] == 0.0 {
-                continue;
-            }
-            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-            let t = if theta == 0.0 { 1.0 } else { t };
-            let c = 1.0 / (t * t + 1.0).sqrt();
-            let s = t * c;
-            // A <- J^T A J, V <- V J for the rotation J in the (p, q) plane.
-            for r in 0..3 {
-                let (arp, arq) = (a[r][p], a[r][q]);
-                a[r][p] = c * arp - s * arq;
-                a[r][q] = s * arp + c * arq;
-            }
-            for r in 0..3 {
-                let (apr, aqr) = (a[p][r], a[q][r]);
-                a[p][r] = c * apr - s * aqr;
-                a[q][r] = s * apr + c * aqr;
-            }
-            for r in 0..3 {
-                let (vrp, vrq) = (v[r][p], v[r][q]);
-                v[r][p] = c * vrp - s * vrq;
-                v[r][q] = s * vrp + c * vrq;
-            }
-        }
-    }
-    let e = [0, 1, 2].map(|i| a[i][i].clamp(lo, hi));
-    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|m| v[i][m] * e[m] * v[j][m]).sum()))
-}
-
 #[inline]
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
@@ -867,28 +859,46 @@ fn mat_vec(m: &Mat3, v: [f64; 3]) -> [f64; 3] {
 mod tests {
     use super::*;
 
+    /// The stiffness is learned in the frame of the force: a force
+    /// change across the force that the tool's motion does not explain
+    /// (a cell released on one side) is not taken for a coupling that
+    /// would turn the force sideways as the tool presses on.
     #[test]
-    fn eigenvalue_clamp_keeps_a_valid_matrix_and_clips_the_rest() {
-        // Eigenvalues 3, 1 and -2 in a rotated frame.
-        let k = [[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, -2.0]];
-        let c = clamp_eigenvalues(k, 0.0, 10.0);
-        // -2 is clipped to 0; 3 and 1 stay: [[2, 1, 0], [1, 2, 0], [0, 0, 0]].
-        let want = [[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0]];
-        for i in 0..3 {
-            for j in 0..3 {
-                assert!((c[i][j] - want[i][j]).abs() < 1e-12, "{c:?}");
+    fn the_stiffness_learns_no_coupling_from_a_sideways_change() {
+        use crate::{CnnParams, Grid, Material};
+        let grid = Grid::new_box([0.0; 3], 0.01, [2, 2, 2], Material::liver()).unwrap();
+        let cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+        let scene = HapticScene::new(cnn, super::super::SceneConfig::new(0.005)).unwrap();
+        let mut p = PhysicsSide::new(scene);
+        // A force tilted from +z towards +x, growing by 20 N/m along itself
+        // as the tool goes down 0.1 mm per step, with a sideways (y) change
+        // of 1 mN, alternating in sign, from something else.
+        let n = [0.6, 0.0, 0.8];
+        let (k, dz) = (20.0, 1e-4);
+        for i in 0..20 {
+            let c = [0.0, 0.0, -dz * f64::from(i)];
+            let grow = k * dz * f64::from(i) * n[2];
+            let side = if i % 2 == 0 { 1e-3 } else { -1e-3 };
+            let f = [n[0] * (0.1 + grow), side, n[2] * (0.1 + grow)];
+            p.update_stiffness(c, f, 50, 1e-3);
+        }
+        let s = p.stiffness();
+        // Down 1 mm: the force grows along itself, by k (n . e_z) per m.
+        let df: [f64; 3] = std::array::from_fn(|a| s[a][2] * 1e-3);
+        // The y part is the force's own tilt towards y (under 1%), not the
+        // 1 mN per 0.1 mm a full secant would learn (20 N/m, all of it).
+        assert!(df[1].abs() < 0.02 * norm(df), "sideways coupling {df:?}");
+        let along = dot(df, n) / 1e-3;
+        assert!(
+            (along - k * n[2]).abs() < 0.05 * k,
+            "normal stiffness {s:?}"
+        );
+        // The matrix is symmetric (a conservative spring).
+        for a in 0..3 {
+            for b in 0..3 {
+                assert!((s[a][b] - s[b][a]).abs() < 1e-12);
             }
         }
-        let c = clamp_eigenvalues(k, 0.0, 2.0);
-        // 3 clipped to 2: eigenvalues 2 and 1 on (1, 1) and (1, -1).
-        assert!(
-            (c[0][0] - 1.5).abs() < 1e-12 && (c[0][1] - 0.5).abs() < 1e-12,
-            "{c:?}"
-        );
-        assert_eq!(
-            clamp_eigenvalues([[f64::NAN; 3]; 3], 0.0, 1.0),
-            [[0.0; 3]; 3]
-        );
     }
 
     /// A new model is blended in over its own period, by default: a
