@@ -196,6 +196,9 @@ pub struct Cnn<T: Real> {
     pub(crate) restart: bool,
     /// Whether [`Cnn::step`] warm-starts from the extrapolated state.
     pub(crate) extrapolate_warm_start: bool,
+    /// Least iterations of a multigrid-CG relaxation
+    /// ([`Cnn::set_min_mgcg_iterations`]).
+    pub(crate) min_mgcg_iterations: usize,
     /// The fast kernels' plan (runs, chunks, nonzero coefficients).
     pub(crate) plan: Plan,
     /// Whether f32 solves use the fast kernels (default) or the reference.
@@ -264,6 +267,7 @@ impl<T: Real> Cnn<T> {
             omega: None,
             restart: true,
             extrapolate_warm_start: true,
+            min_mgcg_iterations: 0,
             plan: Plan::new(&[], &[], &[0; crate::template::NEIGHBOURS], 0, |_, _| false),
             fast: true,
             exec: ExecHandle::default(),
@@ -652,6 +656,19 @@ impl<T: Real> Cnn<T> {
     /// (`tests/haptics_two_rate.rs`).
     pub fn set_warm_start_extrapolation(&mut self, on: bool) {
         self.extrapolate_warm_start = on;
+    }
+
+    /// The least iterations a [`crate::Method::MgCg`] relaxation does, also
+    /// when its start already meets the tolerance (0, the default: none
+    /// then). A budget-limited step of a large model that starts within
+    /// the tolerance would otherwise keep its state: under a tool held
+    /// still the state stops where the residual first fell below the
+    /// tolerance, with the contact force a few percent off the
+    /// equilibrium's in f32 at 1e-3; one iteration per step takes it on
+    /// towards the equilibrium (the two-rate physics sets 1, see
+    /// `hapticell_core::haptics::two_rate`).
+    pub fn set_min_mgcg_iterations(&mut self, n: usize) {
+        self.min_mgcg_iterations = n;
     }
 
     /// Elastic strain energy `u^T K u / 2` plus kinetic energy

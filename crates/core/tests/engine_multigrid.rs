@@ -461,3 +461,30 @@ fn mgcg_falls_back_to_the_cell_update_where_multigrid_cannot_go() {
     assert_eq!(ra.iterations, rb.iterations);
     assert_eq!(a.displacement(top), b.displacement(top));
 }
+
+/// A step that starts within its tolerance keeps its state by default;
+/// with a least iteration count it goes on towards the solution.
+#[test]
+fn a_least_iteration_count_takes_a_step_on_past_its_tolerance() {
+    let loose = SolveOptions {
+        tolerance: 1e-2,
+        max_iterations: 4,
+        method: Method::MgCg,
+    };
+    let mut a = model::<f64>([12, 12, 6]);
+    a.prepare_mgcg(0.01, 0.01);
+    // Near the static solution: the next step starts within 1e-2.
+    for _ in 0..30 {
+        a.step(0.01, &loose);
+    }
+    let mut b = a.clone();
+    b.set_min_mgcg_iterations(1);
+    let ra = a.step(0.01, &loose);
+    let rb = b.step(0.01, &loose);
+    assert_eq!(ra.iterations, 0, "{ra:?}");
+    assert_eq!(rb.iterations, 1, "{rb:?}");
+    assert!(
+        rb.relative_residual < 0.5 * ra.relative_residual,
+        "one more iteration: {rb:?} against {ra:?}"
+    );
+}

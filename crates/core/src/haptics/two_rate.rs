@@ -124,6 +124,15 @@ pub const REALTIME_PHYSICS_SOLVE: SolveOptions = SolveOptions {
     method: Method::MgCg,
 };
 
+/// Least relaxation iterations of a physics step (multigrid CG,
+/// [`Cnn::set_min_mgcg_iterations`]): a step whose start meets the
+/// tolerance still relaxes once, so a held contact goes on towards its
+/// equilibrium instead of stopping within the tolerance of it (in real
+/// time, f32 at 1e-3, the held force stopped a few percent off;
+/// `hapticell run scenarios/bench/liver-smooth-1khz.toml` and the force
+/// in its hold).
+pub const MIN_PHYSICS_ITERATIONS: usize = 1;
+
 /// `s_0` of the secant update's weight, in grid spacings: a tool motion of
 /// this much between two steps updates the stiffness estimate halfway.
 pub const SECANT_SCALE_CELLS: f64 = 0.01;
@@ -297,6 +306,9 @@ impl<T: Real> PhysicsSide<T> {
     /// state ([`Cnn::set_warm_start_extrapolation`]).
     pub fn new(mut scene: HapticScene<T>) -> Self {
         scene.cnn_mut().set_warm_start_extrapolation(false);
+        scene
+            .cnn_mut()
+            .set_min_mgcg_iterations(MIN_PHYSICS_ITERATIONS);
         let grid = scene.cnn().grid();
         let h = grid.spacing_m();
         // The softest material sets the first-touch penalty: the patch

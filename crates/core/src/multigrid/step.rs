@@ -156,6 +156,7 @@ impl<T: Real> Cnn<T> {
     /// the cell update instead).
     pub(crate) fn relax_mgcg(&mut self, opts: &SolveOptions) -> Option<SolveReport> {
         let slot = self.step_hierarchy()?;
+        let min_it = self.min_mgcg_iterations.min(opts.max_iterations);
         let reference = self.reference_norm_any();
         if reference <= flush_floor::<T>() || !reference.is_finite() {
             return Some(self.zero_free(reference));
@@ -172,7 +173,10 @@ impl<T: Real> Cnn<T> {
         // true one in low precision, so a miss of the true residual
         // restarts from it (a few times at most).
         let mut restarts = 0;
-        while rel > opts.tolerance && it < opts.max_iterations && restarts <= MAX_CG_RESTARTS {
+        while (rel > opts.tolerance || it < min_it)
+            && it < opts.max_iterations
+            && restarts <= MAX_CG_RESTARTS
+        {
             restarts += 1;
             let mut rz_old = None;
             while it < opts.max_iterations {
@@ -181,7 +185,7 @@ impl<T: Real> Cnn<T> {
                     break;
                 }
                 rel = v.dot(&s.r, &s.r).sqrt() / reference;
-                if rel <= opts.tolerance || !rel.is_finite() {
+                if (rel <= opts.tolerance && it >= min_it) || !rel.is_finite() {
                     break;
                 }
             }
