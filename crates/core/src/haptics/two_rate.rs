@@ -54,8 +54,8 @@
 //! not explain (a cell released on one side) for a coupling, and turn the
 //! force sideways as the tool presses on. Both are clamped to
 //! `[0, k_max]`, `k_max` the smaller of the device's largest stiffness
-//! and `n k_cell` for `n` held cells (`k_cell` below: a contact of many cells is softer than the sum
-//! of their punch stiffnesses) and [`HERTZ_MARGIN`] `|F_k| / d` for the
+//! and `N k_cell` for `N` held cells (`k_cell` below: a contact of many
+//! cells is softer than the sum of their punch stiffnesses) and [`HERTZ_MARGIN`] `|F_k| / d` for the
 //! indentation `d` (a Hertzian contact has `dF/dd = 3 F / 2 d`), so the
 //! model never pushes the hand away harder than a renderable spring or
 //! than the contact's own force explains, and never pulls it in. The last
@@ -450,7 +450,8 @@ impl<T: Real> PhysicsSide<T> {
         std::array::from_fn(|i| {
             std::array::from_fn(|j| {
                 let nn = n[i] * n[j];
-                kn * nn + kt * (f64::from(u8::from(i == j)) - nn)
+                let identity = if i == j { 1.0 } else { 0.0 };
+                kn * nn + kt * (identity - nn)
             })
         })
     }
@@ -871,16 +872,21 @@ fn mat_vec(m: &Mat3, v: [f64; 3]) -> [f64; 3] {
 mod tests {
     use super::*;
 
+    /// A 2 x 2 x 2 block of liver under a 5 mm tool.
+    fn tiny_scene() -> HapticScene<f64> {
+        use crate::{CnnParams, Grid, Material};
+        let grid = Grid::new_box([0.0; 3], 0.01, [2, 2, 2], Material::liver()).unwrap();
+        let cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
+        HapticScene::new(cnn, super::super::SceneConfig::new(0.005)).unwrap()
+    }
+
     /// The stiffness is learned in the frame of the force: a force
     /// change across the force that the tool's motion does not explain
     /// (a cell released on one side) is not taken for a coupling that
     /// would turn the force sideways as the tool presses on.
     #[test]
     fn the_stiffness_learns_no_coupling_from_a_sideways_change() {
-        use crate::{CnnParams, Grid, Material};
-        let grid = Grid::new_box([0.0; 3], 0.01, [2, 2, 2], Material::liver()).unwrap();
-        let cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-        let scene = HapticScene::new(cnn, super::super::SceneConfig::new(0.005)).unwrap();
+        let scene = tiny_scene();
         let mut p = PhysicsSide::new(scene);
         // A force tilted from +z towards +x, growing by 20 N/m along itself
         // as the tool goes down 0.1 mm per step, with a sideways (y) change
@@ -918,10 +924,7 @@ mod tests {
     /// its first tick and all of it by its tenth.
     #[test]
     fn a_new_model_is_blended_in_over_its_period() {
-        use crate::{CnnParams, Grid, Material};
-        let grid = Grid::new_box([0.0; 3], 0.01, [2, 2, 2], Material::liver()).unwrap();
-        let cnn = Cnn::<f64>::new(grid, CnnParams::default()).unwrap();
-        let scene = HapticScene::new(cnn, super::super::SceneConfig::new(0.005)).unwrap();
+        let scene = tiny_scene();
         let mut r = ForceRenderer::for_scene(&scene);
         let dt = 1e-3;
         let device = [0.01, 0.01, 0.03];
