@@ -10,7 +10,13 @@ largest tick-to-tick change, in % of the reference's peak force, and the
 tool's net work on the tissue over the run (J and % of peak force x the
 tool's vertical travel). tool.csv is written every tick in all runs.
 
+With `--reference-error` it also runs the single-rate reference at half
+its `dt` (tool.csv still every `dt`) and prints the reference against it:
+the reference's own time-step error, the floor under which no two-rate
+error can be judged.
+
     python3 validation/two_rate_compare.py scenarios/bench/soft-block-1khz.toml 0.005 0.01
+    python3 validation/two_rate_compare.py --reference-error scenarios/bench/soft-block-1khz.toml 0.005
 """
 
 import csv
@@ -39,9 +45,10 @@ def simulate(scenario, out_dir):
     return forces(out_dir)
 
 
-def with_period(scenario, period, tmp):
+def with_period(scenario, period, tmp, half_dt=False):
     """A copy of the scenario with tool.csv rows every tick and, unless
-    `period` is None, `[haptics] physics_period = period`."""
+    `period` is None, `[haptics] physics_period = period`; with `half_dt`,
+    stepped at half the scenario's `dt` (rows still every `dt`)."""
     text = open(scenario).read()
     if re.search(r"^\[haptics\]", text, re.M):
         sys.exit(f"{scenario} already has a [haptics] section")
@@ -52,6 +59,8 @@ def with_period(scenario, period, tmp):
         text = re.sub(r"^output_every\s*=\s*[0-9.eE+-]+", f"output_every = {dt.group(1)}", text, flags=re.M)
     else:
         text = re.sub(r"^(dt\s*=\s*[0-9.eE+-]+)", lambda m: m.group(1) + f"\noutput_every = {dt.group(1)}", text, count=1, flags=re.M)
+    if half_dt:
+        text = re.sub(r"^dt\s*=\s*[0-9.eE+-]+", f"dt = {float(dt.group(1)) / 2!r}", text, count=1, flags=re.M)
     # Paths in the scenario are relative to its folder: write beside it.
     base = os.path.dirname(os.path.abspath(scenario))
     text = re.sub(
@@ -59,7 +68,7 @@ def with_period(scenario, period, tmp):
         lambda m: m.group(1) + os.path.join(base, m.group(2)) + '"',
         text,
     )
-    p = os.path.join(tmp, f"period-{period}.toml")
+    p = os.path.join(tmp, f"period-{period}{'-half-dt' if half_dt else ''}.toml")
     with open(p, "w") as f:
         f.write(text)
         if period is not None:
@@ -72,21 +81,27 @@ def norm(v):
 
 
 def main():
-    if len(sys.argv) < 3:
+    args = sys.argv[1:]
+    reference_error = "--reference-error" in args
+    args = [a for a in args if a != "--reference-error"]
+    if len(args) < 2:
         sys.exit(__doc__)
-    scenario, periods = sys.argv[1], [float(p) for p in sys.argv[2:]]
+    scenario, periods = args[0], [float(p) for p in args[1:]]
     with tempfile.TemporaryDirectory() as tmp:
         ref = simulate(with_period(scenario, None, tmp), os.path.join(tmp, "single"))
+        half = []
+        if reference_error:
+            half = [("single-rate at dt/2", simulate(with_period(scenario, None, tmp, True), os.path.join(tmp, "half")), ref)]
         peak = max(norm(r[2]) for r in ref)
         zs = [r[1] for r in ref]
         print(f"{scenario}: {len(ref)} ticks, reference peak {peak:.4f} N")
         print("| physics period | rms error | largest error | largest tick change | net work on the tissue |")
         print("|---|---|---|---|---|")
-        for name, rows in [("single-rate", ref)] + [
-            (f"{p * 1e3:g} ms", simulate(with_period(scenario, p, tmp), os.path.join(tmp, f"p{p}"))) for p in periods
+        for name, rows, against in [("single-rate", ref, ref)] + half + [
+            (f"{p * 1e3:g} ms", simulate(with_period(scenario, p, tmp), os.path.join(tmp, f"p{p}")), ref) for p in periods
         ]:
-            assert len(rows) == len(ref), "tool.csv must have a row per tick (output_every = dt)"
-            err = [norm([a - b for a, b in zip(r[2], q[2])]) for r, q in zip(rows, ref)]
+            assert len(rows) == len(against), "tool.csv must have a row per tick (output_every = dt)"
+            err = [norm([a - b for a, b in zip(r[2], q[2])]) for r, q in zip(rows, against)]
             step = max(norm([a - b for a, b in zip(rows[k][2], rows[k - 1][2])]) for k in range(1, len(rows)))
             work = -sum(
                 sum(f * (x1 - x0) for f, x1, x0 in zip(rows[k][2], rows[k][3], rows[k - 1][3])) for k in range(1, len(rows))
