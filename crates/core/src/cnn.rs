@@ -194,6 +194,9 @@ pub struct Cnn<T: Real> {
     pub(crate) omega: Option<f64>,
     /// Whether the next dynamic step starts the history afresh (BDF1).
     pub(crate) restart: bool,
+    /// The last dynamic step's `dt` (s): the next step's BDF2 weights
+    /// follow the ratio of the two.
+    pub(crate) last_dt_s: f64,
     /// Whether [`Cnn::step`] warm-starts from the extrapolated state.
     pub(crate) extrapolate_warm_start: bool,
     /// Least iterations of a multigrid-CG relaxation
@@ -266,6 +269,7 @@ impl<T: Real> Cnn<T> {
             steps: 0,
             omega: None,
             restart: true,
+            last_dt_s: 0.0,
             extrapolate_warm_start: true,
             min_mgcg_iterations: 0,
             plan: Plan::new(&[], &[], &[0; crate::template::NEIGHBOURS], 0, |_, _| false),

@@ -157,6 +157,11 @@ impl Krylov {
 /// tolerance.
 pub const MAX_CG_RESTARTS: usize = 3;
 
+/// The largest ratio of a dynamic step to the last that BDF2 takes with
+/// its variable-step weights ([`Cnn::step`]); a longer step starts the
+/// history afresh.
+pub const MAX_BDF2_STEP_RATIO: f64 = 2.0;
+
 impl<T: Real> Cnn<T> {
     /// Solves the quasi-static equilibrium `K u = f` with the current
     /// constraints and forces, warm-started from the current displacement.
@@ -178,21 +183,44 @@ impl<T: Real> Cnn<T> {
     /// (by hand), a BE step 0.4%; the measured creep curve with the BE
     /// start stays within 0.52% (`docs/validation.md`).
     ///
+    /// Steps need not be equal: with `w = dt_(n+1) / dt_n` the ratio of
+    /// this step to the last, the derivative is the variable-step BDF2
+    ///
+    /// ```text
+    /// u'_(n+1) = (a0 u_(n+1) - (1 + w) u_n + w^2 / (1 + w) u_(n-1)) / dt,
+    /// a0 = (1 + 2 w) / (1 + w)
+    /// ```
+    ///
+    /// (the same for `v'`), second order for any sequence of ratios; equal
+    /// steps (`w = 1`) give the constant-step weights `3/2, 2, 1/2`
+    /// exactly. A step more than [`MAX_BDF2_STEP_RATIO`] times the last
+    /// starts the history afresh instead (variable-step BDF2 is
+    /// zero-stable only below `1 + sqrt 2`). `tests/engine_dynamics.rs`
+    /// checks creep with uneven steps against the Kelvin-Voigt law.
+    ///
     /// Each step is relaxed warm-started from an extrapolation of the last
     /// levels, `u_n + dt (3 v_n - v_(n-1)) / 2`, at the free components, or
     /// from `u_n` after [`Cnn::set_warm_start_extrapolation`]`(false)`.
     pub fn step(&mut self, dt: f64, opts: &SolveOptions) -> SolveReport {
-        let bdf1 = self.restart;
+        let w = dt / self.last_dt_s;
+        let bdf1 = self.restart || !(w.is_finite() && w > 0.0 && w <= MAX_BDF2_STEP_RATIO);
         self.restart = false;
-        let (cv, cm) = if bdf1 {
-            (1.0 / dt, 1.0 / (dt * dt))
+        self.last_dt_s = dt;
+        // ubar = (p u_n - u_(n-1)) q, cv = a0 / dt, cm = cv^2 (docs above):
+        // p = (1 + w)^2 / w^2 and q = w^2 / ((1 + w) a0); 4 and 1/3 for
+        // equal steps.
+        let (cv, cm, p, q) = if bdf1 {
+            (1.0 / dt, 1.0 / (dt * dt), 0.0, 0.0)
+        } else if w == 1.0 {
+            (1.5 / dt, 2.25 / (dt * dt), 4.0, 1.0 / 3.0)
         } else {
-            (1.5 / dt, 2.25 / (dt * dt))
+            let a0 = (1.0 + 2.0 * w) / (1.0 + w);
+            let cv = a0 / dt;
+            let p = (1.0 + w) * (1.0 + w) / (w * w);
+            (cv, cv * cv, p, w * w / ((1.0 + w) * a0))
         };
         self.set_coefficients(cv, cm);
         let (tcv, tcm) = (T::of(cv), T::of(cm));
-        let third = T::of(1.0 / 3.0);
-        let four = T::of(4.0);
         let (tdt, half, three) = (T::of(dt), T::of(0.5), T::of(3.0));
         // One pass over the cells (the plan's runs of consecutive cells:
         // contiguous slices, vectorised), per node and component:
@@ -208,8 +236,8 @@ impl<T: Real> Cnn<T> {
                 } else {
                     T::of(0.0)
                 },
-                third,
-                four,
+                p: T::of(p),
+                q: T::of(q),
                 half,
                 three,
             };
@@ -626,8 +654,10 @@ impl<T: Real> Cnn<T> {
 struct BdfCoef<T> {
     /// The warm start's step: `dt`, or zero to start from `u_n`.
     warm_dt: T,
-    third: T,
-    four: T,
+    /// `ubar = (p u_n - u_(n-1)) q` (and `vbar` alike): 4 and 1/3 for
+    /// equal steps ([`Cnn::step`]).
+    p: T,
+    q: T,
     half: T,
     three: T,
 }
@@ -676,8 +706,8 @@ fn bdf_prepass<T: Real>(
         } else {
             for k in 0..n {
                 let (un, vn, upk, vpk) = (u[k], v[k], up[k], vp[k]);
-                ub[k] = (c.four * un - upk) * c.third;
-                vb[k] = (c.four * vn - vpk) * c.third;
+                ub[k] = (c.p * un - upk) * c.q;
+                vb[k] = (c.p * vn - vpk) * c.q;
                 up[k] = un;
                 vp[k] = vn;
                 let (warm, t) = (un + c.warm_dt * (c.half * (c.three * vn - vpk)), tg[k]);

@@ -119,6 +119,53 @@ fn kelvin_voigt_creep_and_recovery() {
     assert!(r < 0.05);
 }
 
+/// Creep for `10 tau` under `sigma` with uneven steps: `dt` cycles
+/// through `tau / 10` times `scale` times the factors below (ratios of
+/// one step to the last from 0.5 to 1.875); returns the worst deviation
+/// from the Kelvin-Voigt law over final strain.
+fn creep_uneven(scale: f64) -> f64 {
+    let m = Material::from_young_poisson(1800.0, 0.45, 1e-3, 100.0).unwrap();
+    let tau = m.retardation_time_s();
+    let eps_final = 10.0 / m.young();
+    let mut cnn = axial_bar::<f64>(0.05, m);
+    let end = end_nodes(&cnn);
+    let opts = SolveOptions {
+        tolerance: 1e-9,
+        ..SolveOptions::default()
+    };
+    set_end_traction(&mut cnn, 10.0);
+    let factors = [1.0, 1.6, 0.8, 1.5, 1.2];
+    let (mut t, mut err, mut k) = (0.0, 0.0f64, 0);
+    while t < 10.0 * tau {
+        let dt = tau / 10.0 * scale * factors[k % factors.len()];
+        k += 1;
+        let r = cnn.step(dt, &opts);
+        assert!(r.converged, "{r:?}");
+        t += dt;
+        let want = eps_final * (1.0 - (-t / tau).exp());
+        err = err.max((strain(&cnn, &end) - want).abs() / eps_final);
+    }
+    err
+}
+
+/// Uneven steps keep BDF2 second order (its variable-step weights): the
+/// creep error is as small as with even steps and falls about fourfold
+/// when every step is halved. Constant-step weights on these steps would
+/// make the derivative wrong by a fraction of itself, an error that does
+/// not fall with the step.
+#[test]
+fn uneven_steps_keep_creep_second_order() {
+    let (coarse, fine) = (creep_uneven(1.0), creep_uneven(0.5));
+    println!(
+        "creep with uneven steps: max |eps - eps_KV| / eps_final {coarse:.2e}, halved {fine:.2e}"
+    );
+    assert!(coarse < 0.02, "uneven steps: creep error {coarse}");
+    assert!(
+        fine < coarse / 3.0,
+        "halving the steps: {coarse:.3e} -> {fine:.3e}, not second order"
+    );
+}
+
 /// Linear-interpolated times where `x` changes sign.
 fn zero_crossings(t: &[f64], x: &[f64]) -> Vec<f64> {
     let mut out = Vec::new();
