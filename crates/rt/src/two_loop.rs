@@ -31,17 +31,20 @@
 //!
 //! # Time
 //!
-//! The physics' time step is its period, and it paces itself to it: a step
-//! that ends early waits for its period's end, so the tissue keeps real
-//! time. A step that ends late (counted as [`PhysicsReport::late_steps`])
-//! would let the tool move further in real time than the tissue's clock
-//! advanced, which the tissue would feel as a faster tool (larger viscous
-//! and inertial reactions). So the period adapts to [`PERIOD_MARGIN`]
-//! times the longest of the last 16 steps' wall times, within
-//! [`TwoLoopConfig::period_s`] and [`TwoLoopConfig::max_period_s`],
-//! changing when a step runs late or the target moves by a fifth. A change of the time step restarts the
-//! integrator's history ([`hapticell_core::Cnn::restart_history`]: one
-//! backward Euler step), so BDF2 never sees unequal steps. A run is not
+//! The physics paces itself to its period: a step that ends early waits
+//! for its period's end and then steps with the tool where it is at that
+//! moment. Each step's time step is the wall time since the last step
+//! started, within [`TwoLoopConfig::period_s`] and
+//! [`TwoLoopConfig::max_period_s`], so the tissue's clock keeps real time
+//! also after a step that ended late (counted as
+//! [`PhysicsReport::late_steps`]): stepped over its nominal period, the
+//! tissue would see the tool move further than its clock advanced, as a
+//! faster tool (larger viscous and inertial reactions). The steps are
+//! therefore uneven, and BDF2 takes them with its variable-step weights
+//! ([`hapticell_core::Cnn::step`]). The period adapts to
+//! [`PERIOD_MARGIN`] times the longest of the last 16 steps' wall times,
+//! within the same range, changing when a step runs late or the target
+//! moves by a fifth, so that few steps run late. A run is not
 //! bit-reproducible (the threads meet where the scheduler puts them);
 //! `simulate` with `[haptics] physics_period` runs the same algorithm in
 //! simulated time, deterministically.
@@ -134,8 +137,9 @@ pub struct PhysicsReport {
     pub step_us: Percentiles,
     /// Steps whose solve stopped short of its tolerance.
     pub unconverged_steps: u64,
-    /// Steps that ended after their period (the tissue fell behind real
-    /// time).
+    /// Steps that ended after their period: the next model came late, and
+    /// the next step stepped over the time this one took (at most
+    /// [`TwoLoopConfig::max_period_s`]; module docs, "Time").
     pub late_steps: u64,
     /// The physics' period (s): p50 and max over the steps.
     pub period_s: PeriodStats,
@@ -449,19 +453,20 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
     let (mut steps, mut unconverged, mut late, mut epoch) = (0u64, 0u64, 0u64, 0u64);
     let started = Instant::now();
     let mut period = AdaptivePeriod::new(p.config.period_s);
+    // The start of the last step, and when the next may start.
+    let mut last_start: Option<Instant> = None;
     let mut next_start: Option<Instant> = None;
     let mut out = TickOutput::default();
     while !p.shared.stop.load(Ordering::Acquire) {
         if apply_requests(&mut p, &mut epoch) {
-            next_start = None;
+            (last_start, next_start) = (None, None);
         }
-        let c = *p.tool.read();
         if p.shared.paused.load(Ordering::Acquire) {
             std::thread::sleep(Duration::from_micros(200));
-            next_start = None;
+            (last_start, next_start) = (None, None);
             continue;
         }
-        if !c.iter().all(|x| x.is_finite()) {
+        if !p.tool.read().iter().all(|x| x.is_finite()) {
             // No haptic tick yet.
             std::thread::sleep(Duration::from_micros(200));
             continue;
@@ -477,8 +482,15 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
                 std::thread::sleep((at - now).min(Duration::from_millis(2)));
             }
         }
+        // The tool where it is now, after the wait.
+        let c = *p.tool.read();
         let t0 = Instant::now();
-        let dt = period.period_s;
+        let dt = step_dt_s(
+            last_start.map(|s| (t0 - s).as_secs_f64()),
+            &period,
+            &p.config,
+        );
+        last_start = Some(t0);
         if let Some(pool) = &p.pool {
             pool.wake();
         }
@@ -498,15 +510,15 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         let end = Instant::now();
         let took = (end - t0).as_secs_f64();
         hist.record((end - t0).as_nanos() as u64);
-        if took > dt {
+        let target = period.period_s;
+        if took > target {
             late += 1;
         }
-        if period.after_step(took, &p.config) {
-            p.physics.scene_mut().cnn_mut().restart_history();
-        }
-        // This step's period ends at t0 + dt (the wait above put t0 at or
-        // after the last period's end); a late step starts the next at once.
-        next_start = Some((t0 + Duration::from_secs_f64(dt)).max(end));
+        period.after_step(took, &p.config);
+        // This step's period ends at t0 + its period (the wait above put
+        // t0 at or after the last period's end); a late step starts the
+        // next at once, which steps over the time this one took.
+        next_start = Some((t0 + Duration::from_secs_f64(target)).max(end));
         if model.fault.is_some() {
             // Wait for the haptic side's reset before stepping a latched
             // scene again.
@@ -552,6 +564,18 @@ fn apply_requests<T: Real>(p: &mut PhysicsLoop<T>, epoch: &mut u64) -> bool {
     reset
 }
 
+/// The time step of a physics step that starts `since_last_s` (s) after
+/// the last one started (`None`: the first after a start, a reset or a
+/// pause): the wall time between them, within the configured periods, so
+/// that the tissue's clock keeps real time also after a step that ran
+/// late (module docs, "Time").
+fn step_dt_s(since_last_s: Option<f64>, period: &AdaptivePeriod, config: &TwoLoopConfig) -> f64 {
+    match since_last_s {
+        Some(s) if s.is_finite() => s.clamp(config.period_s, config.max_period_s),
+        _ => period.period_s,
+    }
+}
+
 /// The physics' period and its record (module docs, "Time").
 struct AdaptivePeriod {
     /// The period of the next step (s).
@@ -580,8 +604,8 @@ impl AdaptivePeriod {
     /// Takes a step's wall time `took` (s) and sets the next period:
     /// [`PERIOD_MARGIN`] times the longest recent step, within the
     /// configured range, changed when the step ran late or the target
-    /// moved by a fifth. Returns whether it changed.
-    fn after_step(&mut self, took: f64, config: &TwoLoopConfig) -> bool {
+    /// moved by a fifth.
+    fn after_step(&mut self, took: f64, config: &TwoLoopConfig) {
         self.steps += 1;
         let n = self.recent.len();
         self.recent[self.steps % n] = took;
@@ -593,12 +617,30 @@ impl AdaptivePeriod {
         } else {
             period_s
         };
-        if next == period_s {
-            return false;
+        if next != period_s {
+            self.period_s = next;
+            self.stats.changes += 1;
+            self.stats.max = self.stats.max.max(next);
         }
-        self.period_s = next;
-        self.stats.changes += 1;
-        self.stats.max = self.stats.max.max(next);
-        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A step's time step is the wall time since the last step started,
+    /// within the period range: the period itself for a step on time, the
+    /// time a late step took after it, the period after a start.
+    #[test]
+    fn a_step_covers_the_wall_time_since_the_last_within_the_range() {
+        let config = TwoLoopConfig::default();
+        let period = AdaptivePeriod::new(0.012);
+        assert_eq!(step_dt_s(None, &period, &config), 0.012);
+        assert_eq!(step_dt_s(Some(0.0121), &period, &config), 0.0121);
+        assert_eq!(step_dt_s(Some(0.017), &period, &config), 0.017);
+        assert_eq!(step_dt_s(Some(0.5), &period, &config), config.max_period_s);
+        assert_eq!(step_dt_s(Some(0.001), &period, &config), config.period_s);
+        assert_eq!(step_dt_s(Some(f64::NAN), &period, &config), 0.012);
     }
 }
