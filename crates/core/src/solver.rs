@@ -206,19 +206,19 @@ impl<T: Real> Cnn<T> {
         let bdf1 = self.restart || !(w.is_finite() && w > 0.0 && w <= MAX_BDF2_STEP_RATIO);
         self.restart = false;
         self.last_dt_s = dt;
-        // ubar = (p u_n - u_(n-1)) q, cv = a0 / dt, cm = cv^2 (docs above):
-        // p = (1 + w)^2 / w^2 and q = w^2 / ((1 + w) a0); 4 and 1/3 for
-        // equal steps.
-        let (cv, cm, p, q) = if bdf1 {
-            (1.0 / dt, 1.0 / (dt * dt), 0.0, 0.0)
-        } else if w == 1.0 {
-            (1.5 / dt, 2.25 / (dt * dt), 4.0, 1.0 / 3.0)
+        // cv = a0 / dt, cm = cv^2 and ubar = (p u_n - u_(n-1)) q (docs
+        // above): p = (1 + w)^2 / w^2, q = w^2 / ((1 + w) a0); equal steps
+        // give exactly 3/2, 4 and 1/3, a backward Euler step a0 = 1 (p and
+        // q unused).
+        let w = if bdf1 { 1.0 } else { w };
+        let a0 = if bdf1 {
+            1.0
         } else {
-            let a0 = (1.0 + 2.0 * w) / (1.0 + w);
-            let cv = a0 / dt;
-            let p = (1.0 + w) * (1.0 + w) / (w * w);
-            (cv, cv * cv, p, w * w / ((1.0 + w) * a0))
+            (1.0 + 2.0 * w) / (1.0 + w)
         };
+        let (cv, cm) = (a0 / dt, a0 * a0 / (dt * dt));
+        let p = (1.0 + w) * (1.0 + w) / (w * w);
+        let q = w * w / ((1.0 + w) * a0);
         self.set_coefficients(cv, cm);
         let (tcv, tcm) = (T::of(cv), T::of(cm));
         let (tdt, half, three) = (T::of(dt), T::of(0.5), T::of(3.0));
