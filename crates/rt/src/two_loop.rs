@@ -31,20 +31,17 @@
 //!
 //! # Time
 //!
-//! The physics paces itself to its period: a step that ends early waits
-//! for its period's end and then steps with the tool where it is at that
-//! moment. Each step's time step is the wall time since the last step
-//! started, within [`TwoLoopConfig::period_s`] and
-//! [`TwoLoopConfig::max_period_s`], so the tissue's clock keeps real time
-//! also after a step that ended late (counted as
-//! [`PhysicsReport::late_steps`]): stepped over its nominal period, the
-//! tissue would see the tool move further than its clock advanced, as a
-//! faster tool (larger viscous and inertial reactions). The steps are
-//! therefore uneven, and BDF2 takes them with its variable-step weights
-//! ([`hapticell_core::Cnn::step`]). The period adapts to
-//! [`PERIOD_MARGIN`] times the longest of the last 16 steps' wall times,
-//! within the same range, changing when a step runs late or the target
-//! moves by a fifth, so that few steps run late. A run is not
+//! The physics' time step is its period, and it paces itself to it: a step
+//! that ends early waits for its period's end, so the tissue keeps real
+//! time, and then steps with the tool where it is at that moment. A step
+//! that ends late (counted as [`PhysicsReport::late_steps`]) lets the tool
+//! move further in real time than the tissue's clock advanced, which the
+//! tissue feels as a faster tool (larger viscous and inertial reactions).
+//! So the period adapts to [`PERIOD_MARGIN`] times the longest of the
+//! last 16 steps' wall times, within [`TwoLoopConfig::period_s`] and
+//! [`TwoLoopConfig::max_period_s`], changing when a step runs late or the
+//! target moves by a fifth; BDF2 takes the change of its time step with
+//! its variable-step weights ([`hapticell_core::Cnn::step`]). A run is not
 //! bit-reproducible (the threads meet where the scheduler puts them);
 //! `simulate` with `[haptics] physics_period` runs the same algorithm in
 //! simulated time, deterministically.
@@ -137,9 +134,8 @@ pub struct PhysicsReport {
     pub step_us: Percentiles,
     /// Steps whose solve stopped short of its tolerance.
     pub unconverged_steps: u64,
-    /// Steps that ended after their period: the next model came late, and
-    /// the next step stepped over the time this one took (at most
-    /// [`TwoLoopConfig::max_period_s`]; module docs, "Time").
+    /// Steps that ended after their period (the tissue fell behind real
+    /// time).
     pub late_steps: u64,
     /// The physics' period (s): p50 and max over the steps.
     pub period_s: PeriodStats,
@@ -453,22 +449,15 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
     let (mut steps, mut unconverged, mut late, mut epoch) = (0u64, 0u64, 0u64, 0u64);
     let started = Instant::now();
     let mut period = AdaptivePeriod::new(p.config.period_s);
-    // The start of the last step, and when the next may start.
-    let mut last_start: Option<Instant> = None;
     let mut next_start: Option<Instant> = None;
     let mut out = TickOutput::default();
     while !p.shared.stop.load(Ordering::Acquire) {
         if apply_requests(&mut p, &mut epoch) {
-            (last_start, next_start) = (None, None);
+            next_start = None;
         }
         if p.shared.paused.load(Ordering::Acquire) {
             std::thread::sleep(Duration::from_micros(200));
-            (last_start, next_start) = (None, None);
-            continue;
-        }
-        if !p.tool.read().iter().all(|x| x.is_finite()) {
-            // No haptic tick yet.
-            std::thread::sleep(Duration::from_micros(200));
+            next_start = None;
             continue;
         }
         if let Some(at) = next_start {
@@ -484,13 +473,13 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         }
         // The tool where it is now, after the wait.
         let c = *p.tool.read();
+        if !c.iter().all(|x| x.is_finite()) {
+            // No haptic tick yet.
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        }
         let t0 = Instant::now();
-        let dt = step_dt_s(
-            last_start.map(|s| (t0 - s).as_secs_f64()),
-            &period,
-            &p.config,
-        );
-        last_start = Some(t0);
+        let dt = period.period_s;
         if let Some(pool) = &p.pool {
             pool.wake();
         }
@@ -510,15 +499,13 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         let end = Instant::now();
         let took = (end - t0).as_secs_f64();
         hist.record((end - t0).as_nanos() as u64);
-        let target = period.period_s;
-        if took > target {
+        if took > dt {
             late += 1;
         }
         period.after_step(took, &p.config);
-        // This step's period ends at t0 + its period (the wait above put
-        // t0 at or after the last period's end); a late step starts the
-        // next at once, which steps over the time this one took.
-        next_start = Some((t0 + Duration::from_secs_f64(target)).max(end));
+        // This step's period ends at t0 + dt (the wait above put t0 at or
+        // after the last period's end); a late step starts the next at once.
+        next_start = Some((t0 + Duration::from_secs_f64(dt)).max(end));
         if model.fault.is_some() {
             // Wait for the haptic side's reset before stepping a latched
             // scene again.
@@ -562,18 +549,6 @@ fn apply_requests<T: Real>(p: &mut PhysicsLoop<T>, epoch: &mut u64) -> bool {
         prepare(p.physics.scene_mut(), &p.config);
     }
     reset
-}
-
-/// The time step of a physics step that starts `since_last_s` (s) after
-/// the last one started (`None`: the first after a start, a reset or a
-/// pause): the wall time between them, within the configured periods, so
-/// that the tissue's clock keeps real time also after a step that ran
-/// late (module docs, "Time").
-fn step_dt_s(since_last_s: Option<f64>, period: &AdaptivePeriod, config: &TwoLoopConfig) -> f64 {
-    match since_last_s {
-        Some(s) if s.is_finite() => s.clamp(config.period_s, config.max_period_s),
-        _ => period.period_s,
-    }
 }
 
 /// The physics' period and its record (module docs, "Time").
@@ -622,25 +597,5 @@ impl AdaptivePeriod {
             self.stats.changes += 1;
             self.stats.max = self.stats.max.max(next);
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A step's time step is the wall time since the last step started,
-    /// within the period range: the period itself for a step on time, the
-    /// time a late step took after it, the period after a start.
-    #[test]
-    fn a_step_covers_the_wall_time_since_the_last_within_the_range() {
-        let config = TwoLoopConfig::default();
-        let period = AdaptivePeriod::new(0.012);
-        assert_eq!(step_dt_s(None, &period, &config), 0.012);
-        assert_eq!(step_dt_s(Some(0.0121), &period, &config), 0.0121);
-        assert_eq!(step_dt_s(Some(0.017), &period, &config), 0.017);
-        assert_eq!(step_dt_s(Some(0.5), &period, &config), config.max_period_s);
-        assert_eq!(step_dt_s(Some(0.001), &period, &config), config.period_s);
-        assert_eq!(step_dt_s(Some(f64::NAN), &period, &config), 0.012);
     }
 }
