@@ -35,7 +35,8 @@ use super::elementwise;
 use super::hierarchy::{Hierarchy, HierarchyOptions};
 use super::view::{View, WorkCount, fine_parts, fine_view};
 
-/// Hierarchies kept per network: a BDF1 start and the BDF2 steps after it.
+/// Hierarchies kept per network: a BDF1 start and the BDF2 steps after it,
+/// or the two that cover a range of time steps ([`Cnn::prepare_mgcg`]).
 const CACHED: usize = 2;
 
 /// A hierarchy built for `(cv, cm)` preconditions the steps with `cv` down
@@ -53,6 +54,8 @@ pub(crate) struct StepCache<T: Real> {
     vectors: Option<MgCgVectors<T>>,
     /// Set when the hierarchy cannot be built for this network.
     unavailable: bool,
+    /// Hierarchies built and smoother bounds estimated so far.
+    builds: u64,
 }
 
 impl<T: Real> Default for StepCache<T> {
@@ -61,6 +64,7 @@ impl<T: Real> Default for StepCache<T> {
             hierarchies: Vec::new(),
             vectors: None,
             unavailable: false,
+            builds: 0,
         }
     }
 }
@@ -225,7 +229,10 @@ impl<T: Real> Cnn<T> {
         let mut h = match found {
             Some(i) => self.mg.hierarchies.remove(i),
             None => match Hierarchy::build_current(self, &HierarchyOptions::default()) {
-                Ok(h) => h,
+                Ok(h) => {
+                    self.mg.builds += 1;
+                    h
+                }
                 Err(_) => {
                     self.mg.unavailable = true;
                     return None;
@@ -244,6 +251,7 @@ impl<T: Real> Cnn<T> {
             let lmax = super::chebyshev::lambda_max(&fine_view(self), &mut a, &mut b, 20);
             h.fine_lambda_max = h.fine_lambda_max.max(lmax);
             h.tuned_down_to = (lv.min(cv), lm.min(cm));
+            self.mg.builds += 1;
         }
         if self.mg.hierarchies.len() == CACHED {
             self.mg.hierarchies.remove(0);
@@ -252,31 +260,53 @@ impl<T: Real> Cnn<T> {
         Some(self.mg.hierarchies.len() - 1)
     }
 
-    /// Builds the multigrid hierarchy [`crate::Method::MgCg`] needs for
+    /// Builds the multigrid hierarchies [`crate::Method::MgCg`] needs for
     /// dynamic steps of `min_dt_s` to `max_dt_s` (s), BDF2 steps and their
-    /// backward Euler starts: built for the stiffest of them (a BDF2 step of
-    /// `min_dt_s`), its smoother bound estimated for the softest too (a
-    /// backward Euler step of `max_dt_s`), so that no step in the range
-    /// builds or estimates anything. `max_dt_s` is at most [`COVER_CV`]
-    /// times `min_dt_s` (longer steps get a hierarchy of their own when
-    /// they come). Building takes many operator applications (`hapticell
-    /// bench`'s liver case times one): a real-time caller does it before
-    /// its loop starts instead of in its first steps.
+    /// backward Euler starts, so that no step in the range builds or
+    /// estimates anything. A step's operator has `cm = cv^2` (`cv = a0 /
+    /// dt`, `1 <= a0 <= 3/2` within the range), from `cv = 1.5 / min_dt_s`
+    /// (a BDF2 step of `min_dt_s`) down to `1 / max_dt_s` (a backward
+    /// Euler step of `max_dt_s`); a hierarchy covers a factor [`COVER_CV`]
+    /// of it, so the first is built for the stiffest step and each next
+    /// one just below the last one's reach, each with its smoother bound
+    /// estimated for the softest step it covers. A range wider than the
+    /// cache holds (two hierarchies, a `cv` range of `COVER_CV^2`)
+    /// is prepared from its stiff end. Building takes many operator
+    /// applications (`hapticell bench`'s liver case times one): a
+    /// real-time caller does it before its loop starts instead of in its
+    /// first steps.
     pub fn prepare_mgcg(&mut self, min_dt_s: f64, max_dt_s: f64) {
+        // `tests/engine_multigrid.rs` (`prepared_range`) checks that no step in
+        // the range builds anything after this.
         if !(min_dt_s.is_finite() && min_dt_s > 0.0 && max_dt_s.is_finite()) {
             return;
         }
-        let hi = min_dt_s;
-        let lo = max_dt_s.clamp(min_dt_s, COVER_CV / 1.5 * min_dt_s);
+        let softest = 1.0 / max_dt_s.max(min_dt_s);
         let saved = self.coeffs;
-        for (cv, cm) in [(1.5 / hi, 2.25 / (hi * hi)), (1.0 / lo, 1.0 / (lo * lo))] {
-            self.set_coefficients(cv, cm);
-            if self.step_hierarchy().is_none() {
+        let mut cv = 1.5 / min_dt_s;
+        for _ in 0..CACHED {
+            // Built for `cv`, then its bound for the softest it covers.
+            let low = (cv / COVER_CV).max(softest);
+            let built = [cv, low].into_iter().all(|c| {
+                self.set_coefficients(c, c * c);
+                self.step_hierarchy().is_some()
+            });
+            if !built || low <= softest {
                 break;
             }
+            // The next hierarchy starts just below this one's reach.
+            cv = low * (1.0 - 1e-9);
         }
         if saved.0.is_finite() {
             self.set_coefficients(saved.0, saved.1);
         }
+    }
+
+    /// How many multigrid hierarchies [`crate::Method::MgCg`] has built and
+    /// how many smoother bounds it has estimated for this network: work of
+    /// many operator applications each, which a real-time caller does up
+    /// front ([`Cnn::prepare_mgcg`]).
+    pub fn mgcg_preparations(&self) -> u64 {
+        self.mg.builds
     }
 }
