@@ -55,7 +55,7 @@ use std::time::{Duration, Instant};
 use hapticell_core::exec::ExecHandle;
 use hapticell_core::haptics::timing::StageTimes;
 use hapticell_core::haptics::{
-    ContactModel, Fault, ForceRenderer, HapticScene, PhysicsSide, TickOutput,
+    ContactModel, Fault, ForceRenderer, HapticScene, PhysicsSide, TickOutput, ToolSample,
 };
 use hapticell_core::{Material, Method, Real};
 use serde::Serialize;
@@ -88,7 +88,7 @@ impl Default for TwoLoopConfig {
             threads: 1,
             stall_timeout_s: 0.1,
             period_s: 0.01,
-            max_period_s: 0.02,
+            max_period_s: 0.04,
         }
     }
 }
@@ -175,7 +175,7 @@ impl PhysicsControl {
 pub struct TwoLoopSim {
     renderer: ForceRenderer,
     models: Reader<Published>,
-    tool: Writer<[f64; 3]>,
+    tool: Writer<ToolSample>,
     field: std::cell::RefCell<Reader<Vec<f32>>>,
     shared: Arc<Shared>,
     thread: Option<JoinHandle<PhysicsReport>>,
@@ -258,7 +258,7 @@ impl TwoLoopSim {
         let nodes = scene.cnn().cell_count();
         let rest_loads = RestLoads::of(scene.cnn());
         let (model_w, models) = triple::triple_buffer(Published::default());
-        let (tool, tool_r) = triple::triple_buffer([f64::NAN; 3]);
+        let (tool, tool_r) = triple::triple_buffer(ToolSample::NONE);
         let (field_w, field) = triple::triple_buffer(vec![0.0f32; 3 * nodes]);
         let shared = Arc::new(Shared::default());
         let physics = PhysicsSide::new(scene);
@@ -338,7 +338,7 @@ impl Simulation for TwoLoopSim {
         }
         let out: TickOutput = self.renderer.tick(input.position_m, dt_s);
         // The tool centre for the physics' next step.
-        *self.tool.write() = self.renderer.tool_center_m();
+        *self.tool.write() = self.renderer.tool_sample();
         self.tool.publish();
         let age = self.renderer.model_age_ticks();
         // In thousandths of a tick, so that the histogram's microsecond
@@ -435,7 +435,7 @@ struct PhysicsLoop<T: Real> {
     physics: PhysicsSide<T>,
     pool: Option<Arc<Pool>>,
     models: Writer<Published>,
-    tool: Reader<[f64; 3]>,
+    tool: Reader<ToolSample>,
     field: Writer<Vec<f32>>,
     shared: Arc<Shared>,
     rest_loads: RestLoads,
@@ -473,7 +473,7 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         }
         // The tool where it is now, after the wait.
         let c = *p.tool.read();
-        if !c.iter().all(|x| x.is_finite()) {
+        if !c.center_m.iter().all(|x| x.is_finite()) {
             // No haptic tick yet.
             std::thread::sleep(Duration::from_micros(200));
             continue;

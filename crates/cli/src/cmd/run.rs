@@ -137,7 +137,8 @@ pub struct RunArgs {
     pub physics_timeout: f64,
 
     /// Two loops: the physics thread's time step and period at the start
-    /// and at least (s); it grows when a step takes longer (up to 0.02 s).
+    /// and at least (s), at most 0.04; it grows when a step takes longer (up
+    /// to 0.04 s).
     #[arg(
         long,
         default_value_t = 0.01,
@@ -330,12 +331,13 @@ pub fn run_with(args: RunArgs, stop: Stop) -> Result<Value> {
             args.physics_timeout
         );
     }
+    let longest = TwoLoopConfig::default().max_period_s;
     if !(args.physics_period.is_finite()
         && args.physics_period >= 1.0 / args.rate
-        && args.physics_period <= 0.02)
+        && args.physics_period <= longest)
     {
         bail!(
-            "--physics-period {}: must be from one tick (1/--rate) to 0.02 s",
+            "--physics-period {}: must be from one tick (1/--rate) to {longest} s",
             args.physics_period
         );
     }

@@ -35,5 +35,5 @@ pub use scene::{
 };
 pub use timing::{Stage, StageClock, StageTimer, StageTimes};
 pub use two_rate::{
-    ContactModel, ForceRenderer, PhysicsSide, REALTIME_PHYSICS_SOLVE, TwoRateScene,
+    ContactModel, ForceRenderer, PhysicsSide, REALTIME_PHYSICS_SOLVE, ToolSample, TwoRateScene,
 };

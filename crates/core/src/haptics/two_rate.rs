@@ -23,14 +23,19 @@
 //!
 //! where `S` (3 x 3, symmetric, positive semi-definite, N/m) is the contact
 //! stiffness as the tool sees it, `v` the tool's velocity (low-passed over
-//! [`VELOCITY_FILTER_S`]), `v_k = (c_k - c_(k-1)) / T` its velocity over
-//! the step, and `tau` the tissue's retardation time: its viscous
-//! templates are the elastic ones scaled by `tau` (`crate::material`), so
-//! its quasi-static force is a function of `c + tau v` and the contact's
-//! damping is `tau S`, which only dissipates. The secant below is taken
-//! over that coordinate too (`s = (c_k + tau v_k) - (c_(k-1) + tau
-//! v_(k-1))`), so it measures the stiffness alone also while the tool
-//! speeds up, stops or turns. The tissue is linear (up to the output
+//! [`VELOCITY_FILTER_S`]), `v_k` that same filtered velocity at the tick
+//! whose tool sample the step took ([`ToolSample`]), so that the filter's
+//! lag cancels in `v - v_k` under a steady acceleration and a late step
+//! (whose tool moved over more than its time step) does not make a
+//! damping force of its own, and `tau` the tissue's retardation time: its
+//! viscous templates are the elastic ones scaled by `tau`
+//! (`crate::material`), so its quasi-static force is a function of `c +
+//! tau v` and the contact's damping is `tau S`, which only dissipates. The
+//! secant below is taken over that coordinate too, `g_k = c_k + tau w_k`
+//! with `w_k` the tool's velocity by the step's own BDF2 formula (the
+//! velocity the held cells had in the step, so the viscous force in
+//! `F_k` is `tau S w_k`), so it measures the stiffness alone also while
+//! the tool speeds up, stops or turns. The tissue is linear (up to the output
 //! saturation), so for a fixed contact set the response is exactly linear
 //! in the tool's displacement; what the model must capture is the rate at
 //! which the force changes while the tool moves, which for Kelvin-Voigt
@@ -44,7 +49,7 @@
 //! ```
 //!
 //! a normal and a tangential stiffness. After each step with a tool
-//! motion `s` and a force change `y = -(F_k - F_(k-1))`, split into their
+//! motion `s = g_k - g_(k-1)` and a force change `y = -(F_k - F_(k-1))`, split into their
 //! parts along `n` (`s_n`, `y_n`) and across it (`s_t`, `y_t`), `k_n`
 //! moves towards the secant `y_n / s_n` with the weight `s_n^2 / (s_n^2 +
 //! s_0^2)` and `k_t` towards `(y_t . s_t) / |s_t|^2` with the weight
@@ -62,6 +67,21 @@
 //! bound also keeps the errors of a solve that stopped short of its
 //! tolerance out of the stiffness. A force `F(c)` whose direction
 //! turns against `F_k` is zero: the tool has left the tissue.
+//!
+//! # Unloading
+//!
+//! A contact that unloads sheds cells and softens as its force falls (a
+//! Hertzian contact's stiffness `3 F / 2 d` falls with its force), so a
+//! straight line extrapolated over a period of a fast release overshoots
+//! to zero force well before the tissue lets go, and the next model brings
+//! the force back: a buzz at the physics' rate. Where the linear model
+//! lowers the force along `n` by `D > 0`, the drop rendered is `|F_k| (1 -
+//! exp(-D / |F_k|))`: the same slope at the step's tool position, a
+//! stiffness that falls in proportion to the force, and a force that
+//! reaches zero only with the next model (`validation/two_rate_compare.py`
+//! on the liver at 20 and 40 ms periods measures it).
+//!
+//! # Touch between steps
 //!
 //! A tool that reaches the tissue between two physics steps is not missed:
 //! the model also carries the deformed positions `q_i` of up to
@@ -149,6 +169,30 @@ pub const BLEND_PERIODS: f64 = 1.0;
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
 
+/// The tool as a haptic tick read it: what a physics step starts from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ToolSample {
+    /// The tool centre (m, scene frame).
+    pub center_m: [f64; 3],
+    /// Its velocity as the renderer's damping term sees it (m/s,
+    /// low-passed over [`VELOCITY_FILTER_S`]).
+    pub velocity_m_s: [f64; 3],
+}
+
+impl ToolSample {
+    /// No tick yet: NaN, which no step takes.
+    pub const NONE: Self = Self {
+        center_m: [f64::NAN; 3],
+        velocity_m_s: [0.0; 3],
+    };
+}
+
+impl Default for ToolSample {
+    fn default() -> Self {
+        Self::NONE
+    }
+}
+
 /// Time constant of the tool velocity the renderer's damping term uses
 /// (s): a first-order low-pass of the tool centre's differences.
 pub const VELOCITY_FILTER_S: f64 = 0.005;
@@ -172,8 +216,8 @@ pub struct ContactModel {
     /// The contact stiffness `S = -dF/dc` (N/m), symmetric and positive
     /// semi-definite.
     pub stiffness_n_per_m: Mat3,
-    /// The tool's velocity over the step (m/s): its motion from the last
-    /// step's centre over the time step.
+    /// The renderer's filtered tool velocity at the tick whose tool sample
+    /// the step took (m/s, `v_k` of the module docs).
     pub tool_velocity_m_s: [f64; 3],
     /// The tissue's Kelvin-Voigt relaxation time `tau` (s): the contact's
     /// damping as seen by the tool is `tau S` (module docs).
@@ -230,10 +274,16 @@ impl ContactModel {
     /// m.tool_m = [0.0, 0.0, 0.01];
     /// m.force_n = [0.0, 0.0, 0.5];
     /// m.stiffness_n_per_m[2][2] = 100.0;
-    /// // 1 mm deeper: 0.1 N more; 6 mm higher: the tool has left.
+    /// // 1 mm deeper: 0.1 N more.
     /// let (f, touch) = m.force_at([0.0, 0.0, 0.009]);
     /// assert!(touch && (f[2] - 0.6).abs() < 1e-12);
-    /// assert_eq!(m.force_at([0.0, 0.0, 0.016]), ([0.0; 3], false));
+    /// // 5 mm higher, where the line would reach zero: 0.5 N / e
+    /// // ("Unloading" in the module docs); the next model lets go.
+    /// let (f, _) = m.force_at([0.0, 0.0, 0.015]);
+    /// assert!((f[2] - 0.5 / std::f64::consts::E).abs() < 1e-12);
+    /// // Without cells held, nothing.
+    /// m.held = 0;
+    /// assert_eq!(m.force_at([0.0, 0.0, 0.009]), ([0.0; 3], false));
     /// ```
     pub fn force_at(&self, c: [f64; 3]) -> ([f64; 3], bool) {
         self.force_at_moving(c, self.tool_velocity_m_s)
@@ -241,7 +291,8 @@ impl ContactModel {
 
     /// [`ContactModel::force_at`] for a tool moving at `v` (m/s): the held
     /// cells' force also changes by the contact's damping, `-tau S (v -
-    /// v_k)` with `v_k` the tool's velocity over the step (module docs).
+    /// v_k)` with `v_k` the filtered velocity the step's tool sample had
+    /// (module docs).
     pub fn force_at_moving(&self, c: [f64; 3], v: [f64; 3]) -> ([f64; 3], bool) {
         if self.fault.is_some() {
             return ([0.0; 3], false);
@@ -251,7 +302,20 @@ impl ContactModel {
             let d = sub(c, self.tool_m);
             let dv = sub(v, self.tool_velocity_m_s);
             let moved: [f64; 3] = std::array::from_fn(|a| d[a] + self.relaxation_s * dv[a]);
-            let s = mat_vec(&self.stiffness_n_per_m, moved);
+            let mut s = mat_vec(&self.stiffness_n_per_m, moved);
+            let len = norm(self.force_n);
+            if len > 0.0 {
+                // Unloading: the drop along the force follows `|F_k| (1 -
+                // exp(-drop / |F_k|))` (module docs, "Unloading").
+                let n = self.force_n.map(|x| x / len);
+                let drop = dot(s, n);
+                if drop > 0.0 {
+                    let curved = len * (1.0 - (-drop / len).exp());
+                    for a in 0..3 {
+                        s[a] -= (drop - curved) * n[a];
+                    }
+                }
+            }
             let held = sub(self.force_n, s);
             if dot(held, self.force_n) > 0.0 {
                 (f, touch) = (held, true);
@@ -299,6 +363,9 @@ pub struct PhysicsSide<T: Real> {
     relaxation_s: f64,
     /// The tool centre of the last step (m).
     last_tool_m: Option<[f64; 3]>,
+    /// The tool centre of the step before the last and the last step's
+    /// time step (s).
+    before_last: Option<([f64; 3], f64)>,
 }
 
 impl<T: Real> PhysicsSide<T> {
@@ -341,6 +408,7 @@ impl<T: Real> PhysicsSide<T> {
             secant_scale_m: SECANT_SCALE_CELLS * h,
             relaxation_s,
             last_tool_m: None,
+            before_last: None,
             scene,
         }
     }
@@ -370,31 +438,30 @@ impl<T: Real> PhysicsSide<T> {
         self.scene.reset();
         self.forget_stiffness();
         self.last_tool_m = None;
+        self.before_last = None;
     }
 
-    /// One physics step of `dt_s` with the tool centre at `tool_center_m`
-    /// (m, scene frame): the scene's collide, step and react, then the
+    /// One physics step of `dt_s` with the tool where a haptic tick read it
+    /// ([`ForceRenderer::tool_sample`]): the scene's collide, step and react, then the
     /// contact model. `out` receives the step's [`TickOutput`] (solve
     /// report, contacts, stage times). Allocates nothing.
-    pub fn step(
-        &mut self,
-        tool_center_m: [f64; 3],
-        dt_s: f64,
-        out: &mut TickOutput,
-    ) -> ContactModel {
+    pub fn step(&mut self, tool: ToolSample, dt_s: f64, out: &mut TickOutput) -> ContactModel {
+        let tool_center_m = tool.center_m;
         *out = self.scene.physics_step(tool_center_m, dt_s);
         self.steps += 1;
         self.time_s += dt_s;
-        let v = match self.last_tool_m.replace(tool_center_m) {
-            Some(c0) => sub(tool_center_m, c0).map(|x| x / dt_s),
-            None => [0.0; 3],
-        };
+        // The tool's velocity as the step's BDF2 sees it: the held cells
+        // follow the tool, so this is the velocity of the tissue's viscous
+        // force in the step's result.
+        let last = self.last_tool_m.replace(tool_center_m);
+        let v_bdf = bdf2_velocity(tool_center_m, last, self.before_last, dt_s);
+        self.before_last = last.map(|c1| (c1, dt_s));
         let mut m = ContactModel {
             step: self.steps,
             time_s: self.time_s,
             period_s: dt_s,
             tool_m: tool_center_m,
-            tool_velocity_m_s: v,
+            tool_velocity_m_s: tool.velocity_m_s,
             relaxation_s: self.relaxation_s,
             contact_radius_m: self.scene.contact_radius_m(),
             cell_stiffness_n_per_m: self.cell_stiffness_n_per_m,
@@ -414,7 +481,7 @@ impl<T: Real> PhysicsSide<T> {
             // `c + tau v` (its damping is `tau` times its stiffness), so the
             // secant of the force over it is the stiffness alone, also
             // while the tool speeds up, stops or turns.
-            let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v[a]);
+            let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v_bdf[a]);
             self.update_stiffness(g, f, out.contacts, out.indentation_m);
         } else {
             self.forget_stiffness();
@@ -539,6 +606,36 @@ impl<T: Real> PhysicsSide<T> {
     }
 }
 
+/// The velocity (m/s) of a point at `c` after a step of `dt_s` from `c1`,
+/// which an earlier step of `h1` reached from `c2` (`prior = (c2, h1)`), by
+/// the variable-step BDF2 formula of [`Cnn::step`] with `w = dt / h1`:
+///
+/// ```text
+/// v = ((1 + 2w) / (1 + w) c - (1 + w) c1 + w^2 / (1 + w) c2) / dt
+/// ```
+///
+/// (equal steps: `(3 c - 4 c1 + c2) / 2 dt`); the backward difference `(c -
+/// c1) / dt` where the solver restarts BDF2 too (no earlier step, or `w`
+/// above [`crate::solver::MAX_BDF2_STEP_RATIO`]); zero without `c1`.
+fn bdf2_velocity(
+    c: [f64; 3],
+    c1: Option<[f64; 3]>,
+    prior: Option<([f64; 3], f64)>,
+    dt_s: f64,
+) -> [f64; 3] {
+    let Some(c1) = c1 else {
+        return [0.0; 3];
+    };
+    match prior {
+        Some((c2, h1)) if h1 > 0.0 && dt_s / h1 <= crate::solver::MAX_BDF2_STEP_RATIO => {
+            let w = dt_s / h1;
+            let (a, b, e) = ((1.0 + 2.0 * w) / (1.0 + w), 1.0 + w, w * w / (1.0 + w));
+            std::array::from_fn(|i| (a * c[i] - b * c1[i] + e * c2[i]) / dt_s)
+        }
+        _ => std::array::from_fn(|i| (c[i] - c1[i]) / dt_s),
+    }
+}
+
 /// The network's Kelvin-Voigt relaxation time (s): the ratio of the
 /// viscous to the elastic templates' centre blocks (traces), the largest
 /// over its templates (zero without viscosity).
@@ -625,12 +722,6 @@ impl ForceRenderer {
         self.since_new_ticks
     }
 
-    /// The tool centre of the last tick (m, scene frame; NaN before the
-    /// first): what the physics steps with.
-    pub fn tool_center_m(&self) -> [f64; 3] {
-        self.last_tool_m
-    }
-
     /// Takes `model` if it is newer than the one in use (by its step).
     pub fn set_model(&mut self, model: &ContactModel) {
         if model.step != self.current.step {
@@ -654,7 +745,7 @@ impl ForceRenderer {
 
     /// The tool's velocity for the damping term (m/s): its centre's
     /// differences, low-passed over [`VELOCITY_FILTER_S`].
-    fn track_velocity(&mut self, c: [f64; 3], dt_s: f64) -> [f64; 3] {
+    fn track_velocity(&mut self, c: [f64; 3], dt_s: f64) {
         if let Some(c0) = self.rendered_at_m.replace(c) {
             let k = dt_s / (VELOCITY_FILTER_S + dt_s);
             for a in 0..3 {
@@ -662,18 +753,28 @@ impl ForceRenderer {
                 self.velocity_m_s[a] += k * (v - self.velocity_m_s[a]);
             }
         }
-        self.velocity_m_s
     }
 
     /// Stage 1, read: the device position in the scene and the tool
-    /// centre (the proxy when coupled); remembered for the physics.
+    /// centre (the proxy when coupled), and the tool's filtered velocity;
+    /// remembered for the physics ([`ForceRenderer::tool_sample`]).
     pub fn read(&mut self, device_m: [f64; 3], dt_s: f64) -> ([f64; 3], [f64; 3]) {
         let device_scene = self.pipeline.to_scene(device_m);
         let c = self
             .pipeline
             .tool_center(device_scene, self.last_raw_n, self.in_contact, dt_s);
         self.last_tool_m = c;
+        self.track_velocity(c, dt_s);
         (device_scene, c)
+    }
+
+    /// The tool of the last tick, centre (m, scene frame; NaN before the
+    /// first) and filtered velocity: what the physics steps with.
+    pub fn tool_sample(&self) -> ToolSample {
+        ToolSample {
+            center_m: self.last_tool_m,
+            velocity_m_s: self.velocity_m_s,
+        }
     }
 
     /// One haptic tick after [`ForceRenderer::read`]: the blended model at
@@ -684,7 +785,7 @@ impl ForceRenderer {
             tool_center_m: c,
             ..TickOutput::default()
         };
-        let v = self.track_velocity(c, dt_s);
+        let v = self.velocity_m_s;
         let (f_new, touch_new) = self.current.force_at_moving(c, v);
         let n = match self.blend_ticks {
             Some(n) => u64::from(n),
@@ -825,7 +926,9 @@ impl<T: Real> TwoRateScene<T> {
                 self.renderer.set_model(&m);
             }
             let period = f64::from(self.period_ticks) * dt_s;
-            let m = self.physics.step(c, period, &mut self.last_step);
+            let m = self
+                .physics
+                .step(self.renderer.tool_sample(), period, &mut self.last_step);
             solve = self.last_step.solve;
             self.pending = Some(m);
         }
@@ -958,6 +1061,37 @@ mod tests {
         r.set_blend_ticks(1);
         r.set_model(&model(3, 3.0));
         assert!((raw(&mut r) - 3.0).abs() < 1e-12);
+    }
+
+    /// The model's `v_k` is the renderer's own filtered velocity at the
+    /// tool sample the step took, whatever the step's time step: a tool
+    /// moving steadily feels no damping force from a step that took longer
+    /// than its period (the tool moved over more than `dt` in real time).
+    #[test]
+    fn a_late_step_makes_no_damping_force() {
+        let scene = tiny_scene();
+        let mut r = ForceRenderer::for_scene(&scene);
+        let mut p = PhysicsSide::new(scene);
+        let dt = 1e-3;
+        let at = |i: u32| [0.01, 0.01, 0.03 - 1e-5 * f64::from(i)];
+        for i in 0..40 {
+            r.read(at(i), dt);
+        }
+        let sample = r.tool_sample();
+        let mut out = TickOutput::default();
+        // 20 ticks of motion stepped as 10 ms.
+        let m = p.step(sample, 0.01, &mut out);
+        assert_eq!(m.tool_velocity_m_s, sample.velocity_m_s);
+        assert!((sample.velocity_m_s[2] + 1e-2).abs() < 1e-3, "{sample:?}");
+        // Still moving at that velocity: the held force is F_k less the
+        // stiffness over the motion alone.
+        let mut held = m;
+        held.held = 1;
+        held.force_n = [0.0, 0.0, 1.0];
+        held.stiffness_n_per_m[2][2] = 100.0;
+        held.relaxation_s = 0.05;
+        let (f, _) = held.force_at_moving(held.tool_m, sample.velocity_m_s);
+        assert!((f[2] - 1.0).abs() < 1e-12, "{f:?}");
     }
 
     #[test]
