@@ -44,8 +44,8 @@ use crate::device::{Device, DeviceOutput, TickClock};
 use crate::record::{ForceCsv, RecordError, RecordHeader, RecordWriter};
 use crate::ring::{self, Consumer, Producer};
 use crate::safety::{
-    EventKind, FLAG_DEVICE_OK, FLAG_RESET, FLAG_TIMING_FAULT, SafetyConfig, TickInput, TickLogic,
-    TickOutcome,
+    EventKind, FLAG_DEVICE_OK, FLAG_NO_DATA, FLAG_RESET, FLAG_TIMING_FAULT, SafetyConfig,
+    TickInput, TickLogic, TickOutcome,
 };
 use crate::sim::Simulation;
 use crate::stats::{Histogram, Percentiles, StageHistograms, StagePercentiles};
@@ -768,6 +768,9 @@ fn run_tick(
     let mut flags = 0;
     if sample.age_ns <= io.silent_ns {
         flags |= FLAG_DEVICE_OK;
+    }
+    if sample.age_ns == u64::MAX {
+        flags |= FLAG_NO_DATA;
     }
     if stats.pending_fault {
         flags |= FLAG_TIMING_FAULT;

@@ -27,6 +27,11 @@ pub const FLAG_DEVICE_OK: u32 = 1;
 pub const FLAG_TIMING_FAULT: u32 = 2;
 /// Input flag: a reset was requested.
 pub const FLAG_RESET: u32 = 4;
+/// Input flag: the device has not delivered any data yet, so its reading
+/// is no position: the simulation is not ticked with it (it would step the
+/// tissue with a tool where there is none, and the physics thread of the
+/// two loops would make its contact model there).
+pub const FLAG_NO_DATA: u32 = 8;
 
 /// Everything that decides a tick's force: what a recording stores.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -239,23 +244,16 @@ impl TickLogic {
                 EventKind::DeviceBack.bit()
             };
         }
+        if input.flags & FLAG_NO_DATA != 0 {
+            return self.zero(input, events);
+        }
         let out: SimOutput = self.sim.tick(&input.device, self.dt_s);
         let finite = !out.fault
             && out.force_n.iter().all(|f| f.is_finite())
             && out.tool_m.iter().all(|f| f.is_finite());
         if !finite {
             self.sim.reset();
-            self.gain = 0.0;
-            self.last_n = [0.0; 3];
-            return TickOutcome {
-                force_n: [0.0; 3],
-                raw_force_n: [0.0; 3],
-                tool_m: input.device.position_m,
-                contact: false,
-                gain: 0.0,
-                status: self.status(false),
-                events: events | EventKind::NonFinite.bit(),
-            };
+            return self.zero(input, events | EventKind::NonFinite.bit());
         }
         if out.stalled != self.stalled {
             self.stalled = out.stalled;
@@ -287,6 +285,21 @@ impl TickLogic {
             contact: out.contact,
             gain: self.gain,
             status: self.status(out.contact),
+            events,
+        }
+    }
+
+    /// Exactly zero force on this tick, the ramp back at its start.
+    fn zero(&mut self, input: &TickInput, events: u32) -> TickOutcome {
+        self.gain = 0.0;
+        self.last_n = [0.0; 3];
+        TickOutcome {
+            force_n: [0.0; 3],
+            raw_force_n: [0.0; 3],
+            tool_m: input.device.position_m,
+            contact: false,
+            gain: 0.0,
+            status: self.status(false),
             events,
         }
     }
@@ -354,6 +367,27 @@ mod tests {
 
     fn logic(sim: SpringWall) -> TickLogic {
         TickLogic::new(Box::new(sim), SafetyConfig::default(), 0.001)
+    }
+
+    /// Before the device's first data there is no position: the
+    /// simulation's answer for the default reading (here a tool 1 cm into
+    /// the wall) is not asked for, and the force stays zero until data
+    /// comes, then ramps in.
+    #[test]
+    fn no_data_yet_ticks_no_simulation() {
+        let mut l = logic(SpringWall::new(0.0, 1000.0));
+        for t in 0..5 {
+            let o = l.step(&input(t, -0.01, FLAG_NO_DATA));
+            assert_eq!(
+                (o.force_n, o.raw_force_n, o.contact),
+                ([0.0; 3], [0.0; 3], false)
+            );
+        }
+        let o = l.step(&input(5, -0.01, FLAG_DEVICE_OK));
+        assert!(
+            o.contact && o.force_n[2] > 0.0 && o.force_n[2] < 0.1,
+            "{o:?}"
+        );
     }
 
     #[test]
