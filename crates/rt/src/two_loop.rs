@@ -31,17 +31,20 @@
 //!
 //! # Time
 //!
-//! The physics' time step is its period, and it paces itself to it: a step
-//! that ends early waits for its period's end, so the tissue keeps real
-//! time, and then steps with the tool where it is at that moment. A step
-//! that ends late (counted as [`PhysicsReport::late_steps`]) lets the tool
-//! move further in real time than the tissue's clock advanced, which the
-//! tissue feels as a faster tool (larger viscous and inertial reactions).
-//! So the period adapts to [`PERIOD_MARGIN`] times the longest of the
-//! last 16 steps' wall times, within [`TwoLoopConfig::period_s`] and
-//! [`TwoLoopConfig::max_period_s`], changing when a step runs late or the
-//! target moves by a fifth; BDF2 takes the change of its time step with
-//! its variable-step weights ([`hapticell_core::Cnn::step`]). A run is not
+//! The physics paces itself to its period: a step that ends early waits
+//! for its period's end and then steps with the tool where it is at that
+//! moment. Each step covers the time since the last one started, so the
+//! tissue keeps real time: its period, or after a step that ended late
+//! (counted as [`PhysicsReport::late_steps`]) the longer time that one
+//! took, up to [`TwoLoopConfig::longest_step_s`]; a step stepped over less
+//! time than the tool moved in would feel a faster tool (larger viscous
+//! and inertial reactions). The period adapts to [`PERIOD_MARGIN`] times
+//! the longest of the last 16 steps' wall times, within
+//! [`TwoLoopConfig::period_s`] and [`TwoLoopConfig::max_period_s`],
+//! changing when a step runs late or the target moves by a fifth; BDF2
+//! takes the changes of its time step with its variable-step weights
+//! ([`hapticell_core::Cnn::step`]), and the solver is prepared for the
+//! whole range before the loop starts. A run is not
 //! bit-reproducible (the threads meet where the scheduler puts them);
 //! `simulate` with `[haptics] physics_period` runs the same algorithm in
 //! simulated time, deterministically.
@@ -94,6 +97,13 @@ impl Default for TwoLoopConfig {
 }
 
 impl TwoLoopConfig {
+    /// The longest time step a physics step takes (s): one that follows a
+    /// late step covers the time since that one started, up to twice the
+    /// longest period (and its solver is prepared for that range).
+    pub fn longest_step_s(&self) -> f64 {
+        2.0 * self.max_period_s
+    }
+
     /// Threads of the physics step by default: two (the physics thread and
     /// a worker; the haptic thread mostly sleeps between its ticks), one on
     /// a one-core machine. `hapticell run scenarios/bench/liver-smooth-1khz.toml
@@ -426,7 +436,7 @@ fn prepare<T: Real>(scene: &mut HapticScene<T>, config: &TwoLoopConfig) {
     if scene.config().solve.method == Method::MgCg {
         scene
             .cnn_mut()
-            .prepare_mgcg(config.period_s, config.max_period_s);
+            .prepare_mgcg(config.period_s, config.longest_step_s());
     }
 }
 
@@ -450,6 +460,7 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
     let started = Instant::now();
     let mut period = AdaptivePeriod::new(p.config.period_s);
     let mut next_start: Option<Instant> = None;
+    let mut last_t0 = started;
     let mut out = TickOutput::default();
     while !p.shared.stop.load(Ordering::Acquire) {
         if apply_requests(&mut p, &mut epoch) {
@@ -479,7 +490,17 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
             continue;
         }
         let t0 = Instant::now();
-        let dt = period.period_s;
+        // The tissue's clock keeps real time: a step covers the time since
+        // the last one started, its period or, after a late step, longer
+        // (module docs, "Time").
+        let planned = period.period_s;
+        let dt = match next_start {
+            Some(_) => (t0 - last_t0)
+                .as_secs_f64()
+                .clamp(p.config.period_s, p.config.longest_step_s()),
+            None => planned,
+        };
+        last_t0 = t0;
         if let Some(pool) = &p.pool {
             pool.wake();
         }
@@ -499,13 +520,13 @@ fn physics_loop<T: Real>(mut p: PhysicsLoop<T>) -> PhysicsReport {
         let end = Instant::now();
         let took = (end - t0).as_secs_f64();
         hist.record((end - t0).as_nanos() as u64);
-        if took > dt {
+        if took > planned {
             late += 1;
         }
         period.after_step(took, &p.config);
         // This step's period ends at t0 + dt (the wait above put t0 at or
         // after the last period's end); a late step starts the next at once.
-        next_start = Some((t0 + Duration::from_secs_f64(dt)).max(end));
+        next_start = Some((t0 + Duration::from_secs_f64(planned)).max(end));
         if model.fault.is_some() {
             // Wait for the haptic side's reset before stepping a latched
             // scene again.
