@@ -9,6 +9,11 @@ each period, the rms and the largest difference of the rendered force
 largest tick-to-tick change, in % of the reference's peak force, and the
 tool's net work on the tissue over the run (J and % of peak force x the
 tool's vertical travel). tool.csv is written every tick in all runs.
+The reference is the converged single-rate solve: its [solve] is set to
+multigrid CG (`method = "mgcg"`) with a budget of 200 iterations a step,
+to the scenario's tolerance, and the steps that still stopped short are
+printed (a scenario's own budget, such as the liver's 25 CG iterations,
+leaves some steps of the reference unconverged).
 
 With `--reference-error` it also runs the single-rate reference at half
 its `dt` (tool.csv still every `dt`) and prints the reference against it:
@@ -20,6 +25,7 @@ error can be judged.
 """
 
 import csv
+import json
 import math
 import os
 import re
@@ -47,9 +53,13 @@ def simulate(scenario, out_dir):
 
 def with_period(scenario, period, tmp, half_dt=False):
     """A copy of the scenario with tool.csv rows every tick and, unless
-    `period` is None, `[haptics] physics_period = period`; with `half_dt`,
+    `period` is None, `[haptics] physics_period = period`, else solved to
+    convergence (multigrid CG, 200 iterations a step); with `half_dt`,
     stepped at half the scenario's `dt` (rows still every `dt`)."""
     text = open(scenario).read()
+    if period is None:
+        text = re.sub(r"^(method|max_iterations)\s*=.*\n", "", text, flags=re.M)
+        text = re.sub(r"^(dt\s*=\s*[0-9.eE+-]+)", lambda m: m.group(1) + '\nmethod = "mgcg"\nmax_iterations = 200', text, count=1, flags=re.M)
     if re.search(r"^\[haptics\]", text, re.M):
         sys.exit(f"{scenario} already has a [haptics] section")
     dt = re.search(r"^dt\s*=\s*([0-9.eE+-]+)", text, re.M)
@@ -89,12 +99,17 @@ def main():
     scenario, periods = args[0], [float(p) for p in args[1:]]
     with tempfile.TemporaryDirectory() as tmp:
         ref = simulate(with_period(scenario, None, tmp), os.path.join(tmp, "single"))
+        with open(os.path.join(tmp, "single", "summary.json")) as f:
+            solve = json.load(f)["solve"]
         half = []
         if reference_error:
             half = [("single-rate at dt/2", simulate(with_period(scenario, None, tmp, True), os.path.join(tmp, "half")), ref)]
         peak = max(norm(r[2]) for r in ref)
         zs = [r[1] for r in ref]
-        print(f"{scenario}: {len(ref)} ticks, reference peak {peak:.4f} N")
+        print(
+            f"{scenario}: {len(ref)} ticks, reference peak {peak:.4f} N, "
+            f"{solve['unconverged_steps']} of its steps short of the tolerance {solve['tolerance']:g}"
+        )
         print("| physics period | rms error | largest error | largest tick change | net work on the tissue |")
         print("|---|---|---|---|---|")
         for name, rows, against in [("single-rate", ref, ref)] + half + [

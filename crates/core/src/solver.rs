@@ -162,6 +162,30 @@ pub const MAX_CG_RESTARTS: usize = 3;
 /// history afresh.
 pub const MAX_BDF2_STEP_RATIO: f64 = 2.0;
 
+/// The weights `[a0, a1, a2]` of the variable-step BDF2 derivative of
+/// [`Cnn::step`] for a step `w` times the last,
+///
+/// ```text
+/// u'_(n+1) = (a0 u_(n+1) - a1 u_n + a2 u_(n-1)) / dt,
+/// a0 = (1 + 2 w) / (1 + w),  a1 = 1 + w,  a2 = w^2 / (1 + w)
+/// ```
+///
+/// (equal steps: `3/2, 2, 1/2`); `None` where the step starts the history
+/// afresh instead (`w` not in `(0, MAX_BDF2_STEP_RATIO]`).
+///
+/// ```
+/// use hapticell_core::solver::bdf2_weights;
+/// assert_eq!(bdf2_weights(1.0), Some([1.5, 2.0, 0.5]));
+/// assert_eq!(bdf2_weights(3.0), None);
+/// ```
+pub fn bdf2_weights(w: f64) -> Option<[f64; 3]> {
+    if w.is_finite() && w > 0.0 && w <= MAX_BDF2_STEP_RATIO {
+        Some([(1.0 + 2.0 * w) / (1.0 + w), 1.0 + w, w * w / (1.0 + w)])
+    } else {
+        None
+    }
+}
+
 impl<T: Real> Cnn<T> {
     /// Solves the quasi-static equilibrium `K u = f` with the current
     /// constraints and forces, warm-started from the current displacement.
@@ -203,7 +227,8 @@ impl<T: Real> Cnn<T> {
     /// from `u_n` after [`Cnn::set_warm_start_extrapolation`]`(false)`.
     pub fn step(&mut self, dt: f64, opts: &SolveOptions) -> SolveReport {
         let w = dt / self.last_dt_s;
-        let bdf1 = self.restart || !(w.is_finite() && w > 0.0 && w <= MAX_BDF2_STEP_RATIO);
+        let weights = if self.restart { None } else { bdf2_weights(w) };
+        let bdf1 = weights.is_none();
         self.restart = false;
         self.last_dt_s = dt;
         // cv = a0 / dt, cm = cv^2 and ubar = (p u_n - u_(n-1)) q (docs
@@ -211,11 +236,7 @@ impl<T: Real> Cnn<T> {
         // give exactly 3/2, 4 and 1/3, a backward Euler step a0 = 1 (p and
         // q unused).
         let w = if bdf1 { 1.0 } else { w };
-        let a0 = if bdf1 {
-            1.0
-        } else {
-            (1.0 + 2.0 * w) / (1.0 + w)
-        };
+        let a0 = weights.map_or(1.0, |[a0, _, _]| a0);
         let (cv, cm) = (a0 / dt, a0 * a0 / (dt * dt));
         let p = (1.0 + w) * (1.0 + w) / (w * w);
         let q = w * w / ((1.0 + w) * a0);

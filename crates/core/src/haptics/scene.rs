@@ -495,6 +495,21 @@ impl<T: Real> HapticScene<T> {
         self.injected = Some(fault);
     }
 
+    /// The minimum hold in steps from now on ([`SceneConfig::min_hold_ticks`];
+    /// a two-rate physics step sets its own,
+    /// [`crate::haptics::two_rate::PhysicsSide`]). Not applied in
+    /// [`StepMode::QuasiStatic`].
+    pub fn set_min_hold_steps(&mut self, steps: u32) {
+        if self.config.mode == StepMode::Dynamic {
+            self.contacts.min_hold_ticks = steps;
+        }
+    }
+
+    /// The minimum hold in use (steps; 0 in [`StepMode::QuasiStatic`]).
+    pub fn min_hold_steps(&self) -> u32 {
+        self.contacts.min_hold_ticks
+    }
+
     /// Back to rest: contacts released (the scenario's constraints stay),
     /// the network at rest, the pipeline at zero with a fresh ramp-in, the
     /// fault cleared. Metrics are kept ([`HapticScene::reset_metrics`]).

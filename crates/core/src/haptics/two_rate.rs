@@ -91,6 +91,24 @@
 //! |c - q_i|`, `k_cell = E h / (1 - nu^2)` (the indentation stiffness of
 //! a punch of one cell on the material), until the next step engages them.
 //!
+//! # Minimum hold
+//!
+//! A cell the step engages jumps onto the tool by the distance `d` the tool
+//! went into it since the last step, and the jump stays in its reaction for
+//! a few steps (the minimum hold of [`crate::haptics::contact`]): in the
+//! BDF2 velocity for two (`3 d / 2T`, then `-d / 2T`, then nothing), in the
+//! acceleration for four. The single-rate tick holds a new cell for five
+//! ticks, for the inertial part, which on a coarse grid at `T` = 1 ms
+//! outweighs the tissue. At a physics period the inertial kick `M d / T^2`
+//! weighs `M / (C T)` against the viscous one `C d / T` (`M`, `C` a cell's
+//! mass and damping), a few hundredths on organ grids at 5 ms: there a
+//! step holds a new cell for [`PHYSICS_MIN_HOLD_STEPS`] steps, blending it
+//! in over the viscous kick alone, so a ring of cells that touches at once
+//! enters the force within two periods instead of four; where `M / (C T)`
+//! exceeds [`INERTIA_KICK_RATIO`] it keeps the scene's hold
+//! (`validation/two_rate_compare.py` on `scenarios/bench/soft-block-1khz.toml`
+//! measures both).
+//!
 //! # No staircase
 //!
 //! A new model changes the force at a given position by what the tissue
@@ -165,6 +183,18 @@ pub const HERTZ_MARGIN: f64 = 3.0;
 /// A new contact model is blended in over this many of its periods
 /// (module docs, "No staircase").
 pub const BLEND_PERIODS: f64 = 1.0;
+
+/// Steps a two-rate physics step holds a newly engaged cell for where its
+/// inertia is negligible: the viscous part of the engagement's jump is out
+/// of the BDF2 velocity from the third step on (module docs, "Minimum
+/// hold").
+pub const PHYSICS_MIN_HOLD_STEPS: u32 = 3;
+
+/// The largest `M / (C T)` (a cell's mass over its damping and the
+/// period) for which a physics step uses [`PHYSICS_MIN_HOLD_STEPS`]: the
+/// inertial kick left at the third step (`1.75 M d / T^2`) is then at most
+/// about a tenth of the viscous kick of the first (`1.5 C d / T`).
+pub const INERTIA_KICK_RATIO: f64 = 0.1;
 
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
@@ -361,11 +391,13 @@ pub struct PhysicsSide<T: Real> {
     max_stiffness_n_per_m: f64,
     secant_scale_m: f64,
     relaxation_s: f64,
-    /// The tool centre of the last step (m).
-    last_tool_m: Option<[f64; 3]>,
-    /// The tool centre of the step before the last and the last step's
-    /// time step (s).
-    before_last: Option<([f64; 3], f64)>,
+    /// A cell's mass over its damping, the largest over the templates (s;
+    /// module docs, "Minimum hold").
+    inertia_s: f64,
+    /// The scene's own minimum hold (steps).
+    scene_min_hold: u32,
+    /// The tool centres of the last steps.
+    tool_path: ToolPath,
 }
 
 impl<T: Real> PhysicsSide<T> {
@@ -396,6 +428,8 @@ impl<T: Real> PhysicsSide<T> {
             0.0
         };
         let relaxation_s = relaxation_time_s(scene.cnn());
+        let inertia_s = inertia_time_s(scene.cnn());
+        let scene_min_hold = scene.config().min_hold_ticks;
         Self {
             normal_n_per_m: 0.0,
             tangential_n_per_m: 0.0,
@@ -407,8 +441,9 @@ impl<T: Real> PhysicsSide<T> {
             max_stiffness_n_per_m: max_k,
             secant_scale_m: SECANT_SCALE_CELLS * h,
             relaxation_s,
-            last_tool_m: None,
-            before_last: None,
+            inertia_s,
+            scene_min_hold,
+            tool_path: ToolPath::default(),
             scene,
         }
     }
@@ -437,8 +472,7 @@ impl<T: Real> PhysicsSide<T> {
     pub fn reset(&mut self) {
         self.scene.reset();
         self.forget_stiffness();
-        self.last_tool_m = None;
-        self.before_last = None;
+        self.tool_path = ToolPath::default();
     }
 
     /// One physics step of `dt_s` with the tool where a haptic tick read it
@@ -447,15 +481,19 @@ impl<T: Real> PhysicsSide<T> {
     /// report, contacts, stage times). Allocates nothing.
     pub fn step(&mut self, tool: ToolSample, dt_s: f64, out: &mut TickOutput) -> ContactModel {
         let tool_center_m = tool.center_m;
+        let hold = if self.inertia_s <= INERTIA_KICK_RATIO * dt_s {
+            PHYSICS_MIN_HOLD_STEPS.min(self.scene_min_hold)
+        } else {
+            self.scene_min_hold
+        };
+        self.scene.set_min_hold_steps(hold);
         *out = self.scene.physics_step(tool_center_m, dt_s);
         self.steps += 1;
         self.time_s += dt_s;
         // The tool's velocity as the step's BDF2 sees it: the held cells
         // follow the tool, so this is the velocity of the tissue's viscous
         // force in the step's result.
-        let last = self.last_tool_m.replace(tool_center_m);
-        let v_bdf = bdf2_velocity(tool_center_m, last, self.before_last, dt_s);
-        self.before_last = last.map(|c1| (c1, dt_s));
+        let v_bdf = self.tool_path.push(tool_center_m, dt_s);
         let mut m = ContactModel {
             step: self.steps,
             time_s: self.time_s,
@@ -606,33 +644,38 @@ impl<T: Real> PhysicsSide<T> {
     }
 }
 
-/// The velocity (m/s) of a point at `c` after a step of `dt_s` from `c1`,
-/// which an earlier step of `h1` reached from `c2` (`prior = (c2, h1)`), by
-/// the variable-step BDF2 formula of [`Cnn::step`] with `w = dt / h1`:
-///
-/// ```text
-/// v = ((1 + 2w) / (1 + w) c - (1 + w) c1 + w^2 / (1 + w) c2) / dt
-/// ```
-///
-/// (equal steps: `(3 c - 4 c1 + c2) / 2 dt`); the backward difference `(c -
-/// c1) / dt` where the solver restarts BDF2 too (no earlier step, or `w`
-/// above [`crate::solver::MAX_BDF2_STEP_RATIO`]); zero without `c1`.
-fn bdf2_velocity(
-    c: [f64; 3],
-    c1: Option<[f64; 3]>,
-    prior: Option<([f64; 3], f64)>,
-    dt_s: f64,
-) -> [f64; 3] {
-    let Some(c1) = c1 else {
-        return [0.0; 3];
-    };
-    match prior {
-        Some((c2, h1)) if h1 > 0.0 && dt_s / h1 <= crate::solver::MAX_BDF2_STEP_RATIO => {
-            let w = dt_s / h1;
-            let (a, b, e) = ((1.0 + 2.0 * w) / (1.0 + w), 1.0 + w, w * w / (1.0 + w));
-            std::array::from_fn(|i| (a * c[i] - b * c1[i] + e * c2[i]) / dt_s)
-        }
-        _ => std::array::from_fn(|i| (c[i] - c1[i]) / dt_s),
+/// The tool centres of the last two physics steps (m) and the time step
+/// between them (s): what the BDF2 velocity of the next step needs.
+#[derive(Debug, Clone, Copy, Default)]
+struct ToolPath {
+    last: Option<[f64; 3]>,
+    before: Option<([f64; 3], f64)>,
+}
+
+impl ToolPath {
+    /// Takes the centre `c` a step of `dt_s` reached and returns its
+    /// velocity (m/s) by the variable-step BDF2 formula of [`Cnn::step`]
+    /// ([`crate::solver::bdf2_weights`] of the ratio of this step to the
+    /// last); the backward difference where the solver restarts BDF2 too
+    /// (no step before the last, or a ratio it does not take); zero on the
+    /// first step.
+    fn push(&mut self, c: [f64; 3], dt_s: f64) -> [f64; 3] {
+        let v = match (self.last, self.before) {
+            (None, _) => [0.0; 3],
+            (Some(c1), before) => {
+                match before
+                    .and_then(|(c2, h1)| Some((c2, crate::solver::bdf2_weights(dt_s / h1)?)))
+                {
+                    Some((c2, [a0, a1, a2])) => {
+                        std::array::from_fn(|i| (a0 * c[i] - a1 * c1[i] + a2 * c2[i]) / dt_s)
+                    }
+                    None => std::array::from_fn(|i| (c[i] - c1[i]) / dt_s),
+                }
+            }
+        };
+        self.before = self.last.map(|c1| (c1, dt_s));
+        self.last = Some(c);
+        v
     }
 }
 
@@ -651,6 +694,28 @@ fn relaxation_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
                 tc / tk
             } else {
                 0.0
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// A cell's mass over its damping (s): the templates' mass over their
+/// viscous centre block (a third of its trace), the largest over the
+/// templates with mass; infinite without viscosity (module docs, "Minimum
+/// hold").
+fn inertia_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
+    use crate::template::CENTER;
+    let damping = |t: &[T]| (0..3).map(|a| t[9 * CENTER + 4 * a].to_f64x()).sum::<f64>() / 3.0;
+    cnn.viscous
+        .iter()
+        .zip(&cnn.mass)
+        .filter(|(_, m)| m.to_f64x() != 0.0)
+        .map(|(c, m)| {
+            let (c, m) = (damping(c), m.to_f64x());
+            if c > 0.0 && m.is_finite() {
+                m / c
+            } else {
+                f64::INFINITY
             }
         })
         .fold(0.0, f64::max)
@@ -1020,6 +1085,48 @@ mod tests {
                 assert!((s[a][b] - s[b][a]).abs() < 1e-12);
             }
         }
+    }
+
+    /// The steps' BDF2 velocity is exact for a tool path quadratic in time,
+    /// also over uneven steps (the solver's formula is second order).
+    #[test]
+    fn the_tool_path_velocity_is_the_solvers_bdf2() {
+        let path = |t: f64| [0.3 * t * t + 0.01 * t, -0.2 * t, 0.0];
+        let speed = |t: f64| [0.6 * t + 0.01, -0.2, 0.0];
+        let mut tool = ToolPath::default();
+        assert_eq!(tool.push(path(0.0), 0.01), [0.0; 3]);
+        let mut t = 0.0;
+        for (k, dt) in [0.01, 0.015, 0.02, 0.01, 0.012].into_iter().enumerate() {
+            t += dt;
+            let v = tool.push(path(t), dt);
+            // The first difference has no step before it: backward Euler.
+            if k > 0 {
+                for a in 0..3 {
+                    assert!((v[a] - speed(t)[a]).abs() < 1e-12, "{v:?} at {t}");
+                }
+            }
+        }
+    }
+
+    /// A physics step holds a new cell for three steps where the cell's
+    /// inertia is small against its damping at the step's period, and for
+    /// the scene's five where it is not (module docs, "Minimum hold"): 1 cm
+    /// cells of liver have `M / C` of about 0.25 ms, a twentieth of a 5 ms
+    /// period and a quarter of a 1 ms one.
+    #[test]
+    fn the_physics_hold_follows_the_inertia_of_a_cell() {
+        let mut p = PhysicsSide::new(tiny_scene());
+        let inertia = inertia_time_s(p.cnn());
+        assert!(inertia > 1e-4 && inertia < 5e-4, "M / C = {inertia} s");
+        let above = ToolSample {
+            center_m: [0.01, 0.01, 0.05],
+            velocity_m_s: [0.0; 3],
+        };
+        let mut out = TickOutput::default();
+        p.step(above, 5e-3, &mut out);
+        assert_eq!(p.scene().min_hold_steps(), PHYSICS_MIN_HOLD_STEPS);
+        p.step(above, 1e-3, &mut out);
+        assert_eq!(p.scene().min_hold_steps(), 5);
     }
 
     /// A new model is blended in over its own period, by default: a
