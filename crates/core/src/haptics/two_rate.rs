@@ -102,12 +102,17 @@
 //! outweighs the tissue. At a physics period the inertial kick `M d / T^2`
 //! weighs `M / (C T)` against the viscous one `C d / T` (`M`, `C` a cell's
 //! mass and damping), a few hundredths on organ grids at 5 ms: there a
-//! step holds a new cell for [`PHYSICS_MIN_HOLD_STEPS`] steps, blending it
-//! in over the viscous kick alone, so a ring of cells that touches at once
-//! enters the force within two periods instead of four; where `M / (C T)`
-//! exceeds [`INERTIA_KICK_RATIO`] it keeps the scene's hold
-//! (`validation/two_rate_compare.py` on `scenarios/bench/soft-block-1khz.toml`
-//! measures both).
+//! step of up to [`SHORT_HOLD_MAX_PERIOD_S`] holds a new cell for
+//! [`PHYSICS_MIN_HOLD_STEPS`] steps, blending it in over the viscous kick
+//! alone, so a ring of cells that touches at once enters the force within
+//! two periods instead of four (`validation/two_rate_compare.py` on
+//! `scenarios/bench/soft-block-1khz.toml`). Where `M / (C T)` exceeds
+//! [`INERTIA_KICK_RATIO`], and at longer periods, it keeps the scene's
+//! hold: there each step engages more cells, and a cell weighed in over
+//! three steps makes the steps' force changes lumpier, which the secant
+//! below takes for stiffness (in real time on the bench liver, at 25-40
+//! ms, press peaks ran higher: `hapticell run
+//! scenarios/bench/liver-smooth-1khz.toml`).
 //!
 //! # No staircase
 //!
@@ -189,6 +194,13 @@ pub const BLEND_PERIODS: f64 = 1.0;
 /// of the BDF2 velocity from the third step on (module docs, "Minimum
 /// hold").
 pub const PHYSICS_MIN_HOLD_STEPS: u32 = 3;
+
+/// The longest period (s) at which a physics step uses
+/// [`PHYSICS_MIN_HOLD_STEPS`]: at longer ones a cell weighed in over three
+/// steps makes each step's force change lumpier, which the contact
+/// model's secant takes for stiffness and carries over the next period
+/// (module docs, "Minimum hold").
+pub const SHORT_HOLD_MAX_PERIOD_S: f64 = 0.015;
 
 /// The largest `M / (C T)` (a cell's mass over its damping and the
 /// period) for which a physics step uses [`PHYSICS_MIN_HOLD_STEPS`]: the
@@ -481,7 +493,8 @@ impl<T: Real> PhysicsSide<T> {
     /// report, contacts, stage times). Allocates nothing.
     pub fn step(&mut self, tool: ToolSample, dt_s: f64, out: &mut TickOutput) -> ContactModel {
         let tool_center_m = tool.center_m;
-        let hold = if self.inertia_s <= INERTIA_KICK_RATIO * dt_s {
+        let short = dt_s <= SHORT_HOLD_MAX_PERIOD_S;
+        let hold = if short && self.inertia_s <= INERTIA_KICK_RATIO * dt_s {
             PHYSICS_MIN_HOLD_STEPS.min(self.scene_min_hold)
         } else {
             self.scene_min_hold
@@ -1108,9 +1121,10 @@ mod tests {
         }
     }
 
-    /// A physics step holds a new cell for three steps where the cell's
-    /// inertia is small against its damping at the step's period, and for
-    /// the scene's five where it is not (module docs, "Minimum hold"): 1 cm
+    /// A physics step of up to 15 ms holds a new cell for three steps where
+    /// the cell's inertia is small against its damping at the step's
+    /// period, and for the scene's five where it is not and at longer
+    /// periods (module docs, "Minimum hold"): 1 cm
     /// cells of liver have `M / C` of about 0.25 ms, a twentieth of a 5 ms
     /// period and a quarter of a 1 ms one.
     #[test]
@@ -1126,6 +1140,9 @@ mod tests {
         p.step(above, 5e-3, &mut out);
         assert_eq!(p.scene().min_hold_steps(), PHYSICS_MIN_HOLD_STEPS);
         p.step(above, 1e-3, &mut out);
+        assert_eq!(p.scene().min_hold_steps(), 5);
+        // Longer than the short-hold periods: the scene's hold too.
+        p.step(above, 2.0 * SHORT_HOLD_MAX_PERIOD_S, &mut out);
         assert_eq!(p.scene().min_hold_steps(), 5);
     }
 
