@@ -406,8 +406,6 @@ pub struct PhysicsSide<T: Real> {
     /// A cell's mass over its damping, the largest over the templates (s;
     /// module docs, "Minimum hold").
     inertia_s: f64,
-    /// The scene's own minimum hold (steps).
-    scene_min_hold: u32,
     /// The tool centres of the last steps.
     tool_path: ToolPath,
 }
@@ -441,7 +439,6 @@ impl<T: Real> PhysicsSide<T> {
         };
         let relaxation_s = relaxation_time_s(scene.cnn());
         let inertia_s = inertia_time_s(scene.cnn());
-        let scene_min_hold = scene.config().min_hold_ticks;
         Self {
             normal_n_per_m: 0.0,
             tangential_n_per_m: 0.0,
@@ -454,7 +451,6 @@ impl<T: Real> PhysicsSide<T> {
             secant_scale_m: SECANT_SCALE_CELLS * h,
             relaxation_s,
             inertia_s,
-            scene_min_hold,
             tool_path: ToolPath::default(),
             scene,
         }
@@ -494,10 +490,11 @@ impl<T: Real> PhysicsSide<T> {
     pub fn step(&mut self, tool: ToolSample, dt_s: f64, out: &mut TickOutput) -> ContactModel {
         let tool_center_m = tool.center_m;
         let short = dt_s <= SHORT_HOLD_MAX_PERIOD_S;
+        let scene_hold = self.scene.config().min_hold_ticks;
         let hold = if short && self.inertia_s <= INERTIA_KICK_RATIO * dt_s {
-            PHYSICS_MIN_HOLD_STEPS.min(self.scene_min_hold)
+            PHYSICS_MIN_HOLD_STEPS.min(scene_hold)
         } else {
-            self.scene_min_hold
+            scene_hold
         };
         self.scene.set_min_hold_steps(hold);
         *out = self.scene.physics_step(tool_center_m, dt_s);
@@ -696,8 +693,7 @@ impl ToolPath {
 /// viscous to the elastic templates' centre blocks (traces), the largest
 /// over its templates (zero without viscosity).
 fn relaxation_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
-    use crate::template::CENTER;
-    let trace = |t: &[T]| (0..3).map(|a| t[9 * CENTER + 4 * a].to_f64x()).sum::<f64>();
+    let trace = centre_trace::<T>;
     cnn.elastic
         .iter()
         .zip(&cnn.viscous)
@@ -712,13 +708,18 @@ fn relaxation_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The trace of a template's centre block (its node's own 3 x 3 coupling).
+fn centre_trace<T: Real>(t: &[T]) -> f64 {
+    use crate::template::CENTER;
+    (0..3).map(|a| t[9 * CENTER + 4 * a].to_f64x()).sum()
+}
+
 /// A cell's mass over its damping (s): the templates' mass over their
 /// viscous centre block (a third of its trace), the largest over the
 /// templates with mass; infinite without viscosity (module docs, "Minimum
 /// hold").
 fn inertia_time_s<T: Real>(cnn: &Cnn<T>) -> f64 {
-    use crate::template::CENTER;
-    let damping = |t: &[T]| (0..3).map(|a| t[9 * CENTER + 4 * a].to_f64x()).sum::<f64>() / 3.0;
+    let damping = |t: &[T]| centre_trace(t) / 3.0;
     cnn.viscous
         .iter()
         .zip(&cnn.mass)
