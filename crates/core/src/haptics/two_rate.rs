@@ -87,9 +87,18 @@
 //! the model also carries the deformed positions `q_i` of up to
 //! [`PATCH_CELLS`] surface cells nearest the tool that are not held, and
 //! each of them in contact (`|c - q_i| < r_c`, eq. 19) pushes with a
-//! penalty `k_cell (r_c - |c - q_i|)` along `(c - q_i) /
-//! |c - q_i|`, `k_cell = E h / (1 - nu^2)` (the indentation stiffness of
-//! a punch of one cell on the material), until the next step engages them.
+//! penalty `k_p (r_c - |c - q_i|)` along `(c - q_i) / |c - q_i|` until
+//! the next step engages them. With no cell held, `k_p = k_cell = E h /
+//! (1 - nu^2)`, the indentation stiffness of a punch of one cell on the
+//! material. Next to a contact of `N` held cells a cell adds what one more
+//! cell adds to a flat punch of the contact's area: a punch of radius `a`
+//! has the stiffness `2 E* a` (`E* = E / (1 - nu^2)`), `N` cells of area
+//! `h^2` make `pi a^2 = N h^2`, so `k(N) = 2 k_cell sqrt(N / pi)` and `k_p
+//! = dk/dN = k_cell / sqrt(pi N)` ([`patch_cell_stiffness`]). The
+//! steps' secant already carries the contact's stiffening as it grows; a
+//! full `k_cell` for every cell the tool reaches counted it again, and over
+//! a long period a pressing tool reaches a whole ring of them
+//! (`validation/two_rate_compare.py` on the liver at a 40 ms period).
 //!
 //! # Minimum hold
 //!
@@ -268,7 +277,8 @@ pub struct ContactModel {
     pub held: u32,
     /// `r_c`, tool radius plus node radius (m).
     pub contact_radius_m: f64,
-    /// Penalty stiffness of one patch cell (N/m).
+    /// Penalty stiffness of one patch cell (N/m): the cell's own with no
+    /// cell held, less next to a held contact ([`patch_cell_stiffness`]).
     pub cell_stiffness_n_per_m: f64,
     /// Deformed positions of the nearest surface cells not held (m).
     pub patch_m: [[f64; 3]; PATCH_CELLS],
@@ -535,6 +545,7 @@ impl<T: Real> PhysicsSide<T> {
             self.forget_stiffness();
         }
         m.stiffness_n_per_m = self.stiffness();
+        m.cell_stiffness_n_per_m = patch_cell_stiffness(self.cell_stiffness_n_per_m, out.contacts);
         self.fill_patch(tool_center_m, &mut m);
         m
     }
@@ -651,6 +662,23 @@ impl<T: Real> PhysicsSide<T> {
             m.patch_m[i] = q;
         });
         m.patch_len = len as u32;
+    }
+}
+
+/// The penalty stiffness (N/m) of a surface cell the tool reaches between
+/// steps next to `held` held cells, `k_cell` (N/m) that of one cell on its
+/// own: `k_cell / sqrt(pi held)`, what one more cell adds to a flat punch
+/// of `held` cells' area, and `k_cell` with none held (module docs, "Touch
+/// between steps").
+///
+/// ```text
+/// k(N) = 2 E* a = 2 k_cell sqrt(N / pi)  (pi a^2 = N h^2)   =>   dk/dN = k_cell / sqrt(pi N)
+/// ```
+pub fn patch_cell_stiffness(k_cell_n_per_m: f64, held: usize) -> f64 {
+    if held == 0 {
+        k_cell_n_per_m
+    } else {
+        k_cell_n_per_m / (std::f64::consts::PI * held as f64).sqrt()
     }
 }
 
@@ -1145,6 +1173,28 @@ mod tests {
         // Longer than the short-hold periods: the scene's hold too.
         p.step(above, 2.0 * SHORT_HOLD_MAX_PERIOD_S, &mut out);
         assert_eq!(p.scene().min_hold_steps(), 5);
+    }
+
+    /// A cell reached next to a held contact adds what one more cell adds
+    /// to a flat punch of the contact's area, so the cells reached one by
+    /// one build up the punch's `2 k_cell sqrt(N / pi)`, not `N k_cell`
+    /// (module docs, "Touch between steps").
+    #[test]
+    fn a_cell_reached_next_to_a_contact_adds_the_punchs_growth() {
+        let k_cell = 6.5;
+        assert_eq!(patch_cell_stiffness(k_cell, 0), k_cell);
+        let n = 400;
+        // The first cell is the punch of one cell; each next adds k_p(N).
+        let grown: f64 = k_cell
+            + (1..n)
+                .map(|held| patch_cell_stiffness(k_cell, held))
+                .sum::<f64>();
+        let punch = 2.0 * k_cell * (n as f64 / std::f64::consts::PI).sqrt();
+        assert!(
+            (grown / punch - 1.0).abs() < 0.05,
+            "{grown} against {punch} N/m"
+        );
+        assert!(grown < 0.1 * n as f64 * k_cell);
     }
 
     /// A new model is blended in over its own period, by default: a
