@@ -430,29 +430,34 @@ fn mgcg_dynamic_steps_match_cg_in_fewer_iterations() {
     );
 }
 
-/// A network prepared for steps of 10 to 40 ms (the two loops' range)
+/// A network prepared for steps of 5 to 80 ms (the two loops' range: the
+/// shortest period to twice the longest)
 /// takes BDF2 steps and backward Euler restarts anywhere in it without
 /// building a hierarchy or estimating a smoother bound in a step: on a
 /// large organ either takes longer than the physics thread's stall timeout.
 #[test]
 fn prepared_range_builds_nothing_in_a_step() {
     let mut mg = model::<f64>([12, 12, 6]);
-    mg.prepare_mgcg(0.01, 0.04);
+    mg.prepare_mgcg(0.005, 0.08);
     let prepared = mg.mgcg_preparations();
-    // A cv range of 6 (1.5 / 10 ms down to 1 / 40 ms): two hierarchies.
-    assert!(prepared >= 2, "{prepared} preparations");
+    // A cv range of 24 (1.5 / 5 ms down to 1 / 80 ms): three hierarchies.
+    assert!(prepared >= 3, "{prepared} preparations");
     let opts = SolveOptions {
         tolerance: 1e-6,
         max_iterations: 200,
         method: Method::MgCg,
     };
     for (dt, restart) in [
-        (0.01, false),
+        (0.005, false),
+        (0.008, false),
         (0.013, false),
         (0.02, false),
         (0.04, false),
-        (0.04, true),
+        (0.08, false),
+        (0.08, true),
+        (0.06, true),
         (0.03, false),
+        (0.005, true),
         (0.01, false),
     ] {
         if restart {

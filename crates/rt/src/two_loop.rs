@@ -90,7 +90,7 @@ impl Default for TwoLoopConfig {
         Self {
             threads: 1,
             stall_timeout_s: 0.1,
-            period_s: 0.01,
+            period_s: 0.005,
             max_period_s: 0.04,
         }
     }

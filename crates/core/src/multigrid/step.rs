@@ -36,8 +36,9 @@ use super::hierarchy::{Hierarchy, HierarchyOptions};
 use super::view::{View, WorkCount, fine_parts, fine_view};
 
 /// Hierarchies kept per network: a BDF1 start and the BDF2 steps after it,
-/// or the two that cover a range of time steps ([`Cnn::prepare_mgcg`]).
-const CACHED: usize = 2;
+/// or the three that cover a range of time steps ([`Cnn::prepare_mgcg`]:
+/// the two loops' 5 to 80 ms, a `cv` range of 24).
+const CACHED: usize = 3;
 
 /// A hierarchy built for `(cv, cm)` preconditions the steps with `cv` down
 /// to this factor smaller (time steps up to this factor longer)...
@@ -270,7 +271,7 @@ impl<T: Real> Cnn<T> {
     /// of it, so the first is built for the stiffest step and each next
     /// one just below the last one's reach, each with its smoother bound
     /// estimated for the softest step it covers. A range wider than the
-    /// cache holds (two hierarchies, a `cv` range of `COVER_CV^2`)
+    /// cache holds (three hierarchies, a `cv` range of `COVER_CV^3`)
     /// is prepared from its stiff end. Building takes many operator
     /// applications (`hapticell bench`'s liver case times one): a
     /// real-time caller does it before its loop starts instead of in its
