@@ -141,7 +141,7 @@ pub struct RunArgs {
     /// to 0.04 s).
     #[arg(
         long,
-        default_value_t = 0.005,
+        default_value_t = TwoLoopConfig::default().period_s,
         value_name = "S",
         allow_negative_numbers = true
     )]

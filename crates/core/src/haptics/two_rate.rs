@@ -522,7 +522,7 @@ impl<T: Real> PhysicsSide<T> {
             tool_velocity_m_s: tool.velocity_m_s,
             relaxation_s: self.relaxation_s,
             contact_radius_m: self.scene.contact_radius_m(),
-            cell_stiffness_n_per_m: self.cell_stiffness_n_per_m,
+            cell_stiffness_n_per_m: patch_cell_stiffness(self.cell_stiffness_n_per_m, out.contacts),
             ..ContactModel::EMPTY
         };
         if let Some(f) = out.fault {
@@ -545,7 +545,6 @@ impl<T: Real> PhysicsSide<T> {
             self.forget_stiffness();
         }
         m.stiffness_n_per_m = self.stiffness();
-        m.cell_stiffness_n_per_m = patch_cell_stiffness(self.cell_stiffness_n_per_m, out.contacts);
         self.fill_patch(tool_center_m, &mut m);
         m
     }
