@@ -8,6 +8,7 @@
 //! and a passive cycle (the tool's net work on the tissue is not negative
 //! beyond 1% of peak force times press depth).
 
+use hapticell_core::haptics::two_rate::{PhysicsSide, SHORT_PERIOD_MAX_S, ToolSample, Unloading};
 use hapticell_core::haptics::{
     HapticScene, REALTIME_PHYSICS_SOLVE, SceneConfig, TickOutput, TwoRateScene,
 };
@@ -141,5 +142,42 @@ fn two_rate_force_follows_the_single_rate_reference() {
         assert!(max_err <= 0.05 * peak, "{table:?}");
         assert!(max_step <= 0.03 * peak, "{table:?}");
         assert!(work >= -0.01 * peak * DEPTH, "{table:?}");
+    }
+}
+
+/// The cells expected to let go, the tilt and the Hertzian unloading are
+/// extrapolated per cell from the last two steps, at short periods only:
+/// the block's release at 5 ms carries cells about to let go, a 30 ms
+/// step's model none, no tilt, and the exponential unloading.
+#[test]
+fn per_cell_extrapolation_is_made_at_short_periods_only() {
+    let s = scene_with(REALTIME_PHYSICS_SOLVE);
+    let top = 0.025 + s.contact_radius_m();
+    let mut p = PhysicsSide::new(s);
+    let mut out = TickOutput::default();
+    let sample = |c: [f64; 3]| ToolSample {
+        center_m: c,
+        velocity_m_s: [0.0; 3],
+    };
+    let steps = (duration() / 0.005).round() as usize;
+    let models: Vec<_> = (1..=steps)
+        .map(|k| p.step(sample(path(k as f64 * 0.005, top)), 0.005, &mut out))
+        .collect();
+    let held: Vec<_> = models.iter().filter(|m| m.held > 0).collect();
+    assert!(!held.is_empty());
+    assert!(held.iter().all(|m| m.unloading == Unloading::Hertzian));
+    let releasing = held.iter().filter(|m| m.release_len > 0).count();
+    assert!(
+        releasing > 0,
+        "no cell expected to let go in {} steps",
+        held.len()
+    );
+    // Pressed again, at twice the longest short period.
+    let long_dt = 2.0 * SHORT_PERIOD_MAX_S;
+    for k in 1..=20 {
+        let m = p.step(sample(path(k as f64 * long_dt, top)), long_dt, &mut out);
+        assert_eq!(m.unloading, Unloading::Exponential);
+        assert_eq!(m.release_len, 0);
+        assert_eq!(m.tilt_n_per_m, [[0.0; 3]; 3]);
     }
 }

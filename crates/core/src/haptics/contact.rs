@@ -90,6 +90,38 @@ pub struct Held {
     pub age_ticks: u32,
 }
 
+/// A held cell's reaction, split along the tool's normal at the cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeldReaction {
+    /// The force of the tool on the cell, in the components the contact
+    /// holds (N; the cell's share of the force on the tool is minus it).
+    pub reaction_n: [f64; 3],
+    /// The tool's outward normal at the cell, `(q - c) / |q - c|` (unit).
+    pub normal: [f64; 3],
+    /// The reaction along the normal (N): positive while the tool pushes.
+    pub normal_n: f64,
+}
+
+impl Held {
+    /// The cell's reaction after a step with the tool centre at `c` (m).
+    pub fn reaction<T: Real>(&self, cnn: &Cnn<T>, c: [f64; 3]) -> HeldReaction {
+        let r = cnn.reaction(self.node);
+        let r = std::array::from_fn::<f64, 3, _>(|a| if self.comps.has(a) { r[a] } else { 0.0 });
+        let q = add(self.rest_m, cnn.displacement(self.node));
+        let len = dist2(q, c).sqrt();
+        let n = if len > 0.0 {
+            sub(q, c).map(|x| x / len)
+        } else {
+            outward(self.rest_m, c)
+        };
+        HeldReaction {
+            reaction_n: r,
+            normal: n,
+            normal_n: r[0] * n[0] + r[1] * n[1] + r[2] * n[2],
+        }
+    }
+}
+
 /// What resolving the contacts after a step gave.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Resolution {
@@ -300,18 +332,12 @@ impl ContactSet {
         let mut i = 0;
         while i < self.held.len() {
             let h = self.held[i];
-            let r = cnn.reaction(h.node);
-            let r = std::array::from_fn::<f64, 3, _>(|a| if h.comps.has(a) { r[a] } else { 0.0 });
+            let HeldReaction {
+                reaction_n: r,
+                normal_n: normal,
+                ..
+            } = h.reaction(cnn, c);
             let u = cnn.displacement(h.node);
-            let q = add(h.rest_m, u);
-            let d = sub(q, c);
-            let len = dist2(q, c).sqrt();
-            let n = if len > 0.0 {
-                d.map(|x| x / len)
-            } else {
-                outward(h.rest_m, c)
-            };
-            let normal = r[0] * n[0] + r[1] * n[1] + r[2] * n[2];
             let age = h.age_ticks;
             self.held[i].age_ticks = age.saturating_add(1);
             // NaN reactions are kept (not released) so that the fault shows

@@ -76,7 +76,7 @@ use crate::real::Real;
 use crate::solver::{Method, SolveOptions, SolveReport};
 
 use super::collision::{DEFAULT_BUCKET_NODES, SurfaceIndex, dist2};
-use super::contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, HoldMode};
+use super::contact::{ContactSet, DEFAULT_MIN_HOLD_TICKS, Held, HoldMode};
 use super::device::{DeviceError, DeviceSpec};
 use super::force::{ForcePipeline, PipelineConfig, Stages};
 use super::metrics::SessionMetrics;
@@ -455,6 +455,16 @@ impl<T: Real> HapticScene<T> {
     /// The cells the tool holds.
     pub fn held(&self) -> impl ExactSizeIterator<Item = NodeId> + '_ {
         self.contacts.held().iter().map(|h| h.node)
+    }
+
+    /// The held cells with their state (age, held components).
+    pub fn held_cells(&self) -> &[Held] {
+        self.contacts.held()
+    }
+
+    /// The most cells the tool can hold at once.
+    pub fn contact_capacity(&self) -> usize {
+        self.contacts.capacity()
     }
 
     /// Whether the tool holds cell `n`.

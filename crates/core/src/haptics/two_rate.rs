@@ -22,10 +22,11 @@
 //! ```
 //!
 //! where `S` (3 x 3, symmetric, positive semi-definite, N/m) is the contact
-//! stiffness as the tool sees it, `v` the tool's velocity (low-passed over
-//! [`VELOCITY_FILTER_S`]), `v_k` that same filtered velocity at the tick
-//! whose tool sample the step took ([`ToolSample`]), so that the filter's
-//! lag cancels in `v - v_k` under a steady acceleration and a late step
+//! stiffness as the tool sees it, `v` the tool's velocity (its
+//! displacement over the last [`VELOCITY_WINDOW_S`]), `v_k` that same
+//! velocity at the tick whose tool sample the step took ([`ToolSample`]),
+//! so that the window's lag cancels in `v - v_k` under a steady
+//! acceleration and a late step
 //! (whose tool moved over more than its time step) does not make a
 //! damping force of its own, and `tau` the tissue's retardation time: its
 //! viscous templates are the elastic ones scaled by `tau`
@@ -75,11 +76,54 @@
 //! straight line extrapolated over a period of a fast release overshoots
 //! to zero force well before the tissue lets go, and the next model brings
 //! the force back: a buzz at the physics' rate. Where the linear model
-//! lowers the force along `n` by `D > 0`, the drop rendered is `|F_k| (1 -
-//! exp(-D / |F_k|))`: the same slope at the step's tool position, a
-//! stiffness that falls in proportion to the force, and a force that
-//! reaches zero only with the next model (`validation/two_rate_compare.py`
-//! on the liver at 20 and 40 ms periods measures it).
+//! lowers the force along `n` by `D > 0`, the drop rendered follows a
+//! curve with the same slope at the step's tool position ([`Unloading`]).
+//! At periods up to [`SHORT_PERIOD_MAX_S`] it is a Hertzian contact's,
+//! `|F_k| (1 - (1 - 2 D / 3 |F_k|)^(3/2))`: a stiffness that falls as
+//! `F^(1/3)`, zero force where the indentation the slope implies is gone.
+//! At longer periods it is `|F_k| (1 - exp(-D / |F_k|))`, a stiffness that
+//! falls in proportion to the force and a force that reaches zero only
+//! with the next model: over 20 to 40 ms the Hertzian curve, drawn from
+//! one step, still reaches zero before the tissue lets go
+//! (`validation/two_rate_compare.py` on the liver at 5 to 40 ms periods
+//! measures both).
+//!
+//! # Release between steps
+//!
+//! A held cell lets go of the tool (the release rule of
+//! [`crate::haptics::contact`]) when its normal reaction reaches zero, and
+//! the force then loses the rest of its reaction, its shear: the tissue
+//! under a no-slip tool is sheared, and on the liver's release each cell
+//! that lets go turns the force sideways by up to 1 mN (4% of the peak)
+//! within a tick. The step's linear model knows nothing of it until the
+//! next model, one or two periods later. So at periods up to
+//! [`SHORT_PERIOD_MAX_S`] the model also carries up to [`RELEASE_CELLS`]
+//! held cells that are expected to let go ([`Release`]): those whose
+//! normal reaction fell since the last step and, extrapolated along the
+//! tool's last motion (on the coordinate `g = c + tau v` of the secant
+//! below), reaches zero within [`RELEASE_HORIZON_STEPS`] such motions,
+//! soonest first. Each carries its normal reaction `R_n`, its gradient
+//! with `g` (the fall over the last step along the last motion) and its
+//! shear. The tick evaluates `R_n(g)`, and past zero takes the shear out
+//! of the force over the fall of [`RELEASE_RAMP_S`] of the step's speed,
+//! so that a cell letting go is a ramp of two ticks, not a step.
+//!
+//! # Tilt
+//!
+//! The linear model keeps the step's force direction `n`: pressed or
+//! released along itself, its force changes only along `n`. But as a
+//! contact on a curved organ unloads, cells on one side unload first and
+//! the force tilts. At periods up to [`SHORT_PERIOD_MAX_S`] the model
+//! carries that tilt as a rank-one map `J = t u^T`: `u` the direction of
+//! the tool's last motion (on `g`), `t` the change across `n` of the
+//! reactions of the cells held in both steps, per metre of that motion,
+//! at most `k_n`; the force at `g` gains `J (g - g_k)`. Only the cells
+//! held in both steps count, and a step that engaged or let go of cells
+//! teaches none: a cell that lets go is a [`Release`], and a cell engaged
+//! moves its neighbours' reactions by more than the motion does. Learned
+//! from the whole force change (a full 3 x 3 secant, or a direction
+//! turning with the force's magnitude) the single cells that let go
+//! taught the opposite turn (docs/decisions.md).
 //!
 //! # Touch between steps
 //!
@@ -111,7 +155,7 @@
 //! outweighs the tissue. At a physics period the inertial kick `M d / T^2`
 //! weighs `M / (C T)` against the viscous one `C d / T` (`M`, `C` a cell's
 //! mass and damping), a few hundredths on organ grids at 5 ms: there a
-//! step of up to [`SHORT_HOLD_MAX_PERIOD_S`] holds a new cell for
+//! step of up to [`SHORT_PERIOD_MAX_S`] holds a new cell for
 //! [`PHYSICS_MIN_HOLD_STEPS`] steps, blending it in over the viscous kick
 //! alone, so a ring of cells that touches at once enters the force within
 //! two periods instead of four (`validation/two_rate_compare.py` on
@@ -205,17 +249,119 @@ pub const BLEND_PERIODS: f64 = 1.0;
 pub const PHYSICS_MIN_HOLD_STEPS: u32 = 3;
 
 /// The longest period (s) at which a physics step uses
-/// [`PHYSICS_MIN_HOLD_STEPS`]: at longer ones a cell weighed in over three
-/// steps makes each step's force change lumpier, which the contact
-/// model's secant takes for stiffness and carries over the next period
-/// (module docs, "Minimum hold").
-pub const SHORT_HOLD_MAX_PERIOD_S: f64 = 0.015;
+/// [`PHYSICS_MIN_HOLD_STEPS`], and its model carries what it extrapolates
+/// per cell from the last two steps: the cells about to let go, the tilt
+/// and the Hertzian unloading ([`Unloading`]). At longer periods a cell
+/// weighed in over three steps makes each step's force change lumpier,
+/// which the contact model's secant takes for stiffness and carries over
+/// the next period (module docs, "Minimum hold"), and a cell's reaction
+/// extrapolated over two periods is no longer near its own
+/// (`validation/two_rate_compare.py` on the liver at 20 and 40 ms).
+pub const SHORT_PERIOD_MAX_S: f64 = 0.015;
 
 /// The largest `M / (C T)` (a cell's mass over its damping and the
 /// period) for which a physics step uses [`PHYSICS_MIN_HOLD_STEPS`]: the
 /// inertial kick left at the third step (`1.75 M d / T^2`) is then at most
 /// about a tenth of the viscous kick of the first (`1.5 C d / T`).
 pub const INERTIA_KICK_RATIO: f64 = 0.1;
+
+/// Held cells a [`ContactModel`] carries as about to let go (module docs,
+/// "Release between steps").
+pub const RELEASE_CELLS: usize = 16;
+
+/// How far ahead a held cell's normal reaction is extrapolated to choose
+/// the cells a model carries as about to let go, in the last step's tool
+/// motions: a model is rendered from one period after its step to two,
+/// and blended out over a third.
+pub const RELEASE_HORIZON_STEPS: f64 = 3.0;
+
+/// The time (s), at the last step's tool speed, over which a released
+/// cell's shear leaves the rendered force: a few ticks, so that a cell's
+/// letting go is no one-tick step (module docs, "Release between steps").
+pub const RELEASE_RAMP_S: f64 = 0.002;
+
+/// How a [`ContactModel`] renders a fall of its force (module docs,
+/// "Unloading"): where the linear model lowers the force `F_k` along
+/// itself by `D`, the force falls by `drop_n(|F_k|, D)`, with the linear
+/// model's slope at `D = 0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Unloading {
+    /// `|F_k| (1 - (1 - 2 D / 3 |F_k|)^(3/2))`: a Hertzian contact's (`F ~
+    /// d^(3/2)`, whose stiffness falls as `F^(1/3)`), at zero force where
+    /// the contact's indentation is gone, `D = 3 |F_k| / 2`.
+    Hertzian,
+    /// `|F_k| (1 - exp(-D / |F_k|))`: a stiffness that falls in proportion
+    /// to the force, zero force only with the next model; for long
+    /// periods, over which a line drawn from one step would overshoot to
+    /// zero force well before the tissue lets go.
+    #[default]
+    Exponential,
+}
+
+impl Unloading {
+    /// The fall of a force of magnitude `force_n` (N) where the linear
+    /// model lowers it by `linear_n >= 0` (N).
+    ///
+    /// ```
+    /// use hapticell_core::haptics::two_rate::Unloading;
+    /// // The linear model's slope at the start ...
+    /// assert!((Unloading::Hertzian.drop_n(1.0, 1e-6) - 1e-6).abs() < 1e-11);
+    /// // ... and the whole force gone at 1.5 times the line's zero.
+    /// assert_eq!(Unloading::Hertzian.drop_n(1.0, 1.5), 1.0);
+    /// assert!(Unloading::Exponential.drop_n(1.0, 1.5) < 1.0);
+    /// ```
+    pub fn drop_n(self, force_n: f64, linear_n: f64) -> f64 {
+        match self {
+            Self::Hertzian => {
+                let d = (1.0 - 2.0 * linear_n / (3.0 * force_n)).max(0.0);
+                force_n * (1.0 - d * d.sqrt())
+            }
+            Self::Exponential => force_n * (1.0 - (-linear_n / force_n).exp()),
+        }
+    }
+}
+
+/// A held cell that a [`ContactModel`] expects to let go before the next
+/// step: its normal reaction as a linear function of the tool's
+/// coordinate, and its shear, which the force loses when it lets go.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Release {
+    /// The cell's normal reaction after the step (N, compressive > 0).
+    pub normal_n: f64,
+    /// Its gradient with the tool's coordinate `g = c + tau v` (N/m): the
+    /// normal reaction at `g` is `normal_n + gradient . (g - g_k)`.
+    pub gradient_n_per_m: [f64; 3],
+    /// The cell's share of the force on the tool across its normal (N):
+    /// minus its reaction's tangential part.
+    pub shear_n: [f64; 3],
+    /// The fall of the normal reaction past zero over which the shear
+    /// leaves the force (N; [`RELEASE_RAMP_S`] at the step's speed).
+    pub ramp_n: f64,
+}
+
+impl Release {
+    /// Nothing to let go.
+    pub const NONE: Self = Self {
+        normal_n: 0.0,
+        gradient_n_per_m: [0.0; 3],
+        shear_n: [0.0; 3],
+        ramp_n: 0.0,
+    };
+
+    /// How much of the cell's shear is gone with the tool's coordinate
+    /// moved by `moved` (m) from the step's: 0 while the normal reaction
+    /// stays compressive, rising to 1 over [`Release::ramp_n`] past zero.
+    pub fn released(&self, moved: [f64; 3]) -> f64 {
+        let rn = self.normal_n + dot(self.gradient_n_per_m, moved);
+        if rn >= 0.0 {
+            0.0
+        } else if self.ramp_n > 0.0 {
+            (-rn / self.ramp_n).min(1.0)
+        } else {
+            1.0
+        }
+    }
+}
 
 /// A 3 x 3 matrix (row major).
 pub type Mat3 = [[f64; 3]; 3];
@@ -226,7 +372,7 @@ pub struct ToolSample {
     /// The tool centre (m, scene frame).
     pub center_m: [f64; 3],
     /// Its velocity as the renderer's damping term sees it (m/s,
-    /// low-passed over [`VELOCITY_FILTER_S`]).
+    /// over the last [`VELOCITY_WINDOW_S`]).
     pub velocity_m_s: [f64; 3],
 }
 
@@ -244,9 +390,12 @@ impl Default for ToolSample {
     }
 }
 
-/// Time constant of the tool velocity the renderer's damping term uses
-/// (s): a first-order low-pass of the tool centre's differences.
-pub const VELOCITY_FILTER_S: f64 = 0.005;
+/// The window of the tool velocity the renderer's damping term uses (s):
+/// the tool centre's displacement over this time, divided by it. It lags
+/// the velocity by half the window, half what a first-order low-pass of
+/// the same time constant lags, with about the same noise from a
+/// device's position resolution (module docs, "The contact model").
+pub const VELOCITY_WINDOW_S: f64 = 0.005;
 
 /// What the haptic side needs to compute the tissue's force near the tool
 /// until the next physics step (module docs). Plain data: `Copy`, no
@@ -267,7 +416,7 @@ pub struct ContactModel {
     /// The contact stiffness `S = -dF/dc` (N/m), symmetric and positive
     /// semi-definite.
     pub stiffness_n_per_m: Mat3,
-    /// The renderer's filtered tool velocity at the tick whose tool sample
+    /// The renderer's tool velocity at the tick whose tool sample
     /// the step took (m/s, `v_k` of the module docs).
     pub tool_velocity_m_s: [f64; 3],
     /// The tissue's Kelvin-Voigt relaxation time `tau` (s): the contact's
@@ -284,8 +433,17 @@ pub struct ContactModel {
     pub patch_m: [[f64; 3]; PATCH_CELLS],
     /// How many of `patch_m` are set.
     pub patch_len: u32,
+    /// The continuing contact's change of force across `F_k` per tool
+    /// motion (N/m): the force at `g` gains `tilt (g - g_k)`.
+    pub tilt_n_per_m: Mat3,
+    /// Held cells expected to let go before the next step.
+    pub releases: [Release; RELEASE_CELLS],
+    /// How many of `releases` are set.
+    pub release_len: u32,
     /// Largest displacement of a held cell (m).
     pub indentation_m: f64,
+    /// How the force falls where the model unloads.
+    pub unloading: Unloading,
     /// Set when the step faulted: the model renders zero.
     pub fault: Option<Fault>,
 }
@@ -312,7 +470,11 @@ impl ContactModel {
         cell_stiffness_n_per_m: 0.0,
         patch_m: [[0.0; 3]; PATCH_CELLS],
         patch_len: 0,
+        tilt_n_per_m: [[0.0; 3]; 3],
+        releases: [Release::NONE; RELEASE_CELLS],
+        release_len: 0,
         indentation_m: 0.0,
+        unloading: Unloading::Exponential,
         fault: None,
     };
 
@@ -343,7 +505,7 @@ impl ContactModel {
 
     /// [`ContactModel::force_at`] for a tool moving at `v` (m/s): the held
     /// cells' force also changes by the contact's damping, `-tau S (v -
-    /// v_k)` with `v_k` the filtered velocity the step's tool sample had
+    /// v_k)` with `v_k` the velocity the step's tool sample had
     /// (module docs).
     pub fn force_at_moving(&self, c: [f64; 3], v: [f64; 3]) -> ([f64; 3], bool) {
         if self.fault.is_some() {
@@ -362,14 +524,23 @@ impl ContactModel {
                 let n = self.force_n.map(|x| x / len);
                 let drop = dot(s, n);
                 if drop > 0.0 {
-                    let curved = len * (1.0 - (-drop / len).exp());
+                    let curved = self.unloading.drop_n(len, drop);
                     for a in 0..3 {
                         s[a] -= (drop - curved) * n[a];
                     }
                 }
             }
-            let held = sub(self.force_n, s);
+            let tilt = mat_vec(&self.tilt_n_per_m, moved);
+            let mut held: [f64; 3] = std::array::from_fn(|a| self.force_n[a] - s[a] + tilt[a]);
             if dot(held, self.force_n) > 0.0 {
+                // Cells expected to let go take their shear with them
+                // (module docs, "Release between steps").
+                for r in &self.releases[..self.release_len as usize] {
+                    let gone = r.released(moved);
+                    for a in 0..3 {
+                        held[a] -= gone * r.shear_n[a];
+                    }
+                }
                 (f, touch) = (held, true);
             }
         }
@@ -418,6 +589,14 @@ pub struct PhysicsSide<T: Real> {
     inertia_s: f64,
     /// The tool centres of the last steps.
     tool_path: ToolPath,
+    /// The held cells' normal reactions after the last step (N), by node
+    /// index, sorted.
+    reactions: Vec<(u32, f64, [f64; 3])>,
+    /// The same being made for this step (kept for its capacity).
+    next_reactions: Vec<(u32, f64, [f64; 3])>,
+    /// The continuing contact's force change across the force per tool
+    /// motion (N/m, module docs, "Tilt").
+    tilt_n_per_m: Mat3,
 }
 
 impl<T: Real> PhysicsSide<T> {
@@ -462,6 +641,9 @@ impl<T: Real> PhysicsSide<T> {
             relaxation_s,
             inertia_s,
             tool_path: ToolPath::default(),
+            reactions: Vec::with_capacity(scene.contact_capacity()),
+            next_reactions: Vec::with_capacity(scene.contact_capacity()),
+            tilt_n_per_m: [[0.0; 3]; 3],
             scene,
         }
     }
@@ -499,7 +681,7 @@ impl<T: Real> PhysicsSide<T> {
     /// report, contacts, stage times). Allocates nothing.
     pub fn step(&mut self, tool: ToolSample, dt_s: f64, out: &mut TickOutput) -> ContactModel {
         let tool_center_m = tool.center_m;
-        let short = dt_s <= SHORT_HOLD_MAX_PERIOD_S;
+        let short = dt_s <= SHORT_PERIOD_MAX_S;
         let scene_hold = self.scene.config().min_hold_ticks;
         let hold = if short && self.inertia_s <= INERTIA_KICK_RATIO * dt_s {
             PHYSICS_MIN_HOLD_STEPS.min(scene_hold)
@@ -523,6 +705,11 @@ impl<T: Real> PhysicsSide<T> {
             relaxation_s: self.relaxation_s,
             contact_radius_m: self.scene.contact_radius_m(),
             cell_stiffness_n_per_m: patch_cell_stiffness(self.cell_stiffness_n_per_m, out.contacts),
+            unloading: if short {
+                Unloading::Hertzian
+            } else {
+                Unloading::Exponential
+            },
             ..ContactModel::EMPTY
         };
         if let Some(f) = out.fault {
@@ -540,6 +727,7 @@ impl<T: Real> PhysicsSide<T> {
             // secant of the force over it is the stiffness alone, also
             // while the tool speeds up, stops or turns.
             let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v_bdf[a]);
+            self.fill_releases(tool_center_m, g, dt_s, short, &mut m);
             self.update_stiffness(g, f, out.contacts, out.indentation_m);
         } else {
             self.forget_stiffness();
@@ -567,6 +755,109 @@ impl<T: Real> PhysicsSide<T> {
         self.normal_n_per_m = 0.0;
         self.tangential_n_per_m = 0.0;
         self.last = None;
+        self.reactions.clear();
+        self.tilt_n_per_m = [[0.0; 3]; 3];
+    }
+
+    /// The held cells whose normal reactions, extrapolated along the
+    /// tool's last motion from this step's and the last's, reach zero
+    /// within [`RELEASE_HORIZON_STEPS`] such motions, soonest first, into
+    /// `m.releases` (module docs, "Release between steps"). `c` is the
+    /// step's tool centre, `g` its coordinate `c + tau w` (m).
+    fn fill_releases(
+        &mut self,
+        c: [f64; 3],
+        g: [f64; 3],
+        dt_s: f64,
+        short: bool,
+        m: &mut ContactModel,
+    ) {
+        let motion = self.last.map(|(g0, _)| sub(g, g0)).filter(|_| short);
+        let hold = self.scene.min_hold_steps();
+        let s0 = self.secant_scale_m * self.secant_scale_m;
+        let cnn = self.scene.cnn();
+        let mut soonest = [f64::INFINITY; RELEASE_CELLS];
+        let mut continuing = [0.0; 3];
+        let mut both = 0usize;
+        let prev_len = self.reactions.len();
+        let mut len = 0usize;
+        self.next_reactions.clear();
+        for h in self.scene.held_cells() {
+            let r = h.reaction(cnn, c);
+            let key = h.node.index() as u32;
+            if self.next_reactions.len() < self.next_reactions.capacity() {
+                self.next_reactions.push((key, r.normal_n, r.reaction_n));
+            }
+            let Some(s) = motion else { continue };
+            let ss = dot(s, s);
+            // A cell in its minimum hold is still being weighed in; one
+            // that does not push is in it (else the step let it go).
+            if h.age_ticks < hold || ss <= s0 || r.normal_n.is_nan() || r.normal_n <= 0.0 {
+                continue;
+            }
+            let Ok(j) = self.reactions.binary_search_by_key(&key, |e| e.0) else {
+                continue;
+            };
+            // Held in both steps: fewer such cells than either step held
+            // means the step engaged or let go of cells.
+            both += 1;
+            let (_, rn0, r0) = self.reactions[j];
+            if h.age_ticks > hold {
+                for a in 0..3 {
+                    continuing[a] += r0[a] - r.reaction_n[a];
+                }
+            }
+            let fall = rn0 - r.normal_n;
+            if fall.is_nan() || fall <= 0.0 {
+                continue;
+            }
+            // In last motions of the tool.
+            let steps = r.normal_n / fall;
+            if steps > RELEASE_HORIZON_STEPS {
+                continue;
+            }
+            let n = r.normal;
+            let release = Release {
+                normal_n: r.normal_n,
+                gradient_n_per_m: s.map(|x| -fall * x / ss),
+                shear_n: std::array::from_fn(|a| -(r.reaction_n[a] - r.normal_n * n[a])),
+                ramp_n: fall * RELEASE_RAMP_S / dt_s,
+            };
+            insert_least(&mut soonest, &mut m.releases, &mut len, steps, release);
+        }
+        m.release_len = len as u32;
+        self.next_reactions.sort_unstable_by_key(|e| e.0);
+        std::mem::swap(&mut self.reactions, &mut self.next_reactions);
+        // Tilt: the part across the force of the change of the cells held
+        // in both steps, per motion along the last one.
+        if !short {
+            self.tilt_n_per_m = [[0.0; 3]; 3];
+        }
+        if let Some(s) = motion {
+            let ss = dot(s, s);
+            // A step that engaged or let go of cells moved its neighbours'
+            // reactions by more than the motion: it teaches no tilt.
+            let changed = both != prev_len || both != self.reactions.len();
+            if ss > s0 && !changed {
+                let n = self.normal;
+                let along = dot(continuing, n);
+                let cap = self.normal_n_per_m;
+                let mut t: [f64; 3] =
+                    std::array::from_fn(|a| (continuing[a] - along * n[a]) / ss.sqrt());
+                let len = norm(t);
+                if len > cap {
+                    t = t.map(|x| x * cap / len);
+                }
+                let u = s.map(|x| x / ss.sqrt());
+                let w = ss / (ss + s0);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        self.tilt_n_per_m[i][j] += w * (t[i] * u[j] - self.tilt_n_per_m[i][j]);
+                    }
+                }
+            }
+        }
+        m.tilt_n_per_m = self.tilt_n_per_m;
     }
 
     /// `S = k_n n n^T + k_t (I - n n^T)` (module docs).
@@ -645,23 +936,34 @@ impl<T: Real> PhysicsSide<T> {
             if d.is_nan() || d > reach * reach {
                 return;
             }
-            // Insertion into the sorted list of the nearest.
-            if len < PATCH_CELLS {
-                len += 1;
-            } else if d >= dist[PATCH_CELLS - 1] {
-                return;
-            }
-            let mut i = len - 1;
-            while i > 0 && dist[i - 1] > d {
-                dist[i] = dist[i - 1];
-                m.patch_m[i] = m.patch_m[i - 1];
-                i -= 1;
-            }
-            dist[i] = d;
-            m.patch_m[i] = q;
+            insert_least(&mut dist, &mut m.patch_m, &mut len, d, q);
         });
         m.patch_len = len as u32;
     }
+}
+
+/// Keeps the `N` items of least key, sorted by it: `item` with `key` into
+/// the first `len` of `keys` and `items`, the last dropped when full.
+fn insert_least<I: Copy, const N: usize>(
+    keys: &mut [f64; N],
+    items: &mut [I; N],
+    len: &mut usize,
+    key: f64,
+    item: I,
+) {
+    if *len < N {
+        *len += 1;
+    } else if key >= keys[N - 1] {
+        return;
+    }
+    let mut i = *len - 1;
+    while i > 0 && keys[i - 1] > key {
+        keys[i] = keys[i - 1];
+        items[i] = items[i - 1];
+        i -= 1;
+    }
+    keys[i] = key;
+    items[i] = item;
 }
 
 /// The penalty stiffness (N/m) of a surface cell the tool reaches between
@@ -777,10 +1079,18 @@ pub struct ForceRenderer {
     last_raw_n: [f64; 3],
     last_tool_m: [f64; 3],
     in_contact: bool,
-    /// The tool centre at the last render and its filtered velocity.
-    rendered_at_m: Option<[f64; 3]>,
+    /// The tool's velocity over the last [`VELOCITY_WINDOW_S`] (m/s).
     velocity_m_s: [f64; 3],
+    /// The tool centres of the last ticks (m): a ring, `history_head` the
+    /// next to write, `history_len` of them set.
+    history_m: [[f64; 3]; VELOCITY_HISTORY],
+    history_len: usize,
+    history_head: usize,
 }
+
+/// Tool centres a [`ForceRenderer`] keeps for its velocity: a
+/// [`VELOCITY_WINDOW_S`] of ticks down to 0.08 ms.
+const VELOCITY_HISTORY: usize = 64;
 
 impl ForceRenderer {
     /// A renderer with the pipeline and metrics of `scene`'s configuration.
@@ -796,8 +1106,10 @@ impl ForceRenderer {
             last_raw_n: [0.0; 3],
             last_tool_m: [f64::NAN; 3],
             in_contact: false,
-            rendered_at_m: None,
             velocity_m_s: [0.0; 3],
+            history_m: [[0.0; 3]; VELOCITY_HISTORY],
+            history_len: 0,
+            history_head: 0,
         }
     }
 
@@ -845,24 +1157,31 @@ impl ForceRenderer {
         self.since_new_ticks = 0;
         self.last_raw_n = [0.0; 3];
         self.in_contact = false;
-        self.rendered_at_m = None;
         self.velocity_m_s = [0.0; 3];
+        self.history_len = 0;
+        self.history_head = 0;
     }
 
     /// The tool's velocity for the damping term (m/s): its centre's
-    /// differences, low-passed over [`VELOCITY_FILTER_S`].
+    /// displacement over the last [`VELOCITY_WINDOW_S`] (fewer ticks at
+    /// the start), over that time.
     fn track_velocity(&mut self, c: [f64; 3], dt_s: f64) {
-        if let Some(c0) = self.rendered_at_m.replace(c) {
-            let k = dt_s / (VELOCITY_FILTER_S + dt_s);
+        let n = ((VELOCITY_WINDOW_S / dt_s).round() as usize).clamp(1, VELOCITY_HISTORY - 1);
+        if self.history_len > 0 {
+            let back = n.min(self.history_len);
+            let c0 =
+                self.history_m[(self.history_head + VELOCITY_HISTORY - back) % VELOCITY_HISTORY];
             for a in 0..3 {
-                let v = (c[a] - c0[a]) / dt_s;
-                self.velocity_m_s[a] += k * (v - self.velocity_m_s[a]);
+                self.velocity_m_s[a] = (c[a] - c0[a]) / (back as f64 * dt_s);
             }
         }
+        self.history_m[self.history_head] = c;
+        self.history_head = (self.history_head + 1) % VELOCITY_HISTORY;
+        self.history_len = (self.history_len + 1).min(VELOCITY_HISTORY);
     }
 
     /// Stage 1, read: the device position in the scene and the tool
-    /// centre (the proxy when coupled), and the tool's filtered velocity;
+    /// centre (the proxy when coupled), and the tool's velocity;
     /// remembered for the physics ([`ForceRenderer::tool_sample`]).
     pub fn read(&mut self, device_m: [f64; 3], dt_s: f64) -> ([f64; 3], [f64; 3]) {
         let device_scene = self.pipeline.to_scene(device_m);
@@ -875,7 +1194,7 @@ impl ForceRenderer {
     }
 
     /// The tool of the last tick, centre (m, scene frame; NaN before the
-    /// first) and filtered velocity: what the physics steps with.
+    /// first) and velocity: what the physics steps with.
     pub fn tool_sample(&self) -> ToolSample {
         ToolSample {
             center_m: self.last_tool_m,
@@ -1170,7 +1489,7 @@ mod tests {
         p.step(above, 1e-3, &mut out);
         assert_eq!(p.scene().min_hold_steps(), 5);
         // Longer than the short-hold periods: the scene's hold too.
-        p.step(above, 2.0 * SHORT_HOLD_MAX_PERIOD_S, &mut out);
+        p.step(above, 2.0 * SHORT_PERIOD_MAX_S, &mut out);
         assert_eq!(p.scene().min_hold_steps(), 5);
     }
 
@@ -1194,6 +1513,59 @@ mod tests {
             "{grown} against {punch} N/m"
         );
         assert!(grown < 0.1 * n as f64 * k_cell);
+    }
+
+    /// A held model along +z: 1 N at the step's tool, 100 N/m.
+    fn pressed_model() -> ContactModel {
+        let mut m = ContactModel::EMPTY;
+        m.held = 10;
+        m.force_n = [0.0, 0.0, 1.0];
+        m.stiffness_n_per_m[2][2] = 100.0;
+        m
+    }
+
+    /// A cell expected to let go keeps its shear in the force while its
+    /// extrapolated normal reaction pushes, and takes it out over the ramp
+    /// once that reaction is past zero, continuously (module docs,
+    /// "Release between steps").
+    #[test]
+    fn a_cell_that_lets_go_takes_its_shear_over_the_ramp() {
+        let mut m = pressed_model();
+        // 0.1 N of normal reaction falling by 10 N/m as the tool rises
+        // (zero 10 mm up), 50 mN of shear along x, gone over 2 mN more.
+        m.releases[0] = Release {
+            normal_n: 0.1,
+            gradient_n_per_m: [0.0, 0.0, -10.0],
+            shear_n: [0.05, 0.0, 0.0],
+            ramp_n: 0.002,
+        };
+        m.release_len = 1;
+        let x_at = |z: f64| m.force_at_moving([0.0, 0.0, z], [0.0; 3]).0[0];
+        assert_eq!(x_at(0.0), 0.0);
+        assert_eq!(x_at(0.0099), 0.0);
+        // Half-way down the ramp (1 mN past zero), half the shear is gone.
+        assert!((x_at(0.0101) + 0.025).abs() < 1e-12, "{}", x_at(0.0101));
+        assert!((x_at(0.0103) + 0.05).abs() < 1e-12);
+        // Continuous: no jump between positions 10 um apart.
+        let steps: Vec<f64> = (0..400).map(|i| x_at(f64::from(i) * 1e-5)).collect();
+        let jump = steps
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs())
+            .fold(0.0, f64::max);
+        assert!(jump <= 0.05 * 0.051, "largest change {jump} N");
+    }
+
+    /// The tilt turns the force across itself along the tool's last motion
+    /// only (module docs, "Tilt").
+    #[test]
+    fn the_tilt_turns_the_force_along_the_last_motion() {
+        let mut m = pressed_model();
+        // Rising (u = +z) turns the force towards -y by 20 N/m.
+        m.tilt_n_per_m[1][2] = -20.0;
+        let (up, _) = m.force_at_moving([0.0, 0.0, 1e-3], [0.0; 3]);
+        assert!((up[1] + 0.02).abs() < 1e-12, "{up:?}");
+        let (side, _) = m.force_at_moving([1e-3, 0.0, 0.0], [0.0; 3]);
+        assert_eq!(side[1], 0.0);
     }
 
     /// A new model is blended in over its own period, by default: a
@@ -1237,7 +1609,7 @@ mod tests {
         assert!((raw(&mut r) - 3.0).abs() < 1e-12);
     }
 
-    /// The model's `v_k` is the renderer's own filtered velocity at the
+    /// The model's `v_k` is the renderer's own velocity at the
     /// tool sample the step took, whatever the step's time step: a tool
     /// moving steadily feels no damping force from a step that took longer
     /// than its period (the tool moved over more than `dt` in real time).
