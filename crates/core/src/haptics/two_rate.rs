@@ -589,8 +589,8 @@ pub struct PhysicsSide<T: Real> {
     inertia_s: f64,
     /// The tool centres of the last steps.
     tool_path: ToolPath,
-    /// The held cells' normal reactions after the last step (N), by node
-    /// index, sorted.
+    /// The held cells after the last step, sorted by node index: each
+    /// one's normal reaction and reaction (N).
     reactions: Vec<(u32, f64, [f64; 3])>,
     /// The same being made for this step (kept for its capacity).
     next_reactions: Vec<(u32, f64, [f64; 3])>,
@@ -762,8 +762,12 @@ impl<T: Real> PhysicsSide<T> {
     /// The held cells whose normal reactions, extrapolated along the
     /// tool's last motion from this step's and the last's, reach zero
     /// within [`RELEASE_HORIZON_STEPS`] such motions, soonest first, into
-    /// `m.releases` (module docs, "Release between steps"). `c` is the
-    /// step's tool centre, `g` its coordinate `c + tau w` (m).
+    /// `m.releases`, and the tilt learned from the cells held in both
+    /// steps into `m.tilt_n_per_m` (module docs, "Release between steps"
+    /// and "Tilt"); neither where the period is not `short`, where the
+    /// tilt starts afresh. The held cells' reactions are kept for the next
+    /// step. `c` is the step's tool centre, `g` its coordinate `c + tau w`
+    /// (m).
     fn fill_releases(
         &mut self,
         c: [f64; 3],
