@@ -566,6 +566,17 @@ impl ContactModel {
     }
 }
 
+/// A held cell's reaction after a step, kept for the next.
+#[derive(Debug, Clone, Copy)]
+struct CellReaction {
+    /// The cell's node index.
+    node: u32,
+    /// Its normal reaction (N).
+    normal_n: f64,
+    /// Its reaction (N).
+    reaction_n: [f64; 3],
+}
+
 /// The physics half: a [`HapticScene`] stepped at the physics period, and
 /// the contact model made after each step (module docs).
 #[derive(Debug, Clone)]
@@ -589,11 +600,10 @@ pub struct PhysicsSide<T: Real> {
     inertia_s: f64,
     /// The tool centres of the last steps.
     tool_path: ToolPath,
-    /// The held cells after the last step, sorted by node index: each
-    /// one's normal reaction and reaction (N).
-    reactions: Vec<(u32, f64, [f64; 3])>,
+    /// The held cells after the last step, sorted by node index.
+    reactions: Vec<CellReaction>,
     /// The same being made for this step (kept for its capacity).
-    next_reactions: Vec<(u32, f64, [f64; 3])>,
+    next_reactions: Vec<CellReaction>,
     /// The continuing contact's force change across the force per tool
     /// motion (N/m, module docs, "Tilt").
     tilt_n_per_m: Mat3,
@@ -727,7 +737,7 @@ impl<T: Real> PhysicsSide<T> {
             // secant of the force over it is the stiffness alone, also
             // while the tool speeds up, stops or turns.
             let g = std::array::from_fn(|a| tool_center_m[a] + self.relaxation_s * v_bdf[a]);
-            self.fill_releases(tool_center_m, g, dt_s, short, &mut m);
+            self.extrapolate_cells(tool_center_m, g, dt_s, short, &mut m);
             self.update_stiffness(g, f, out.contacts, out.indentation_m);
         } else {
             self.forget_stiffness();
@@ -759,16 +769,16 @@ impl<T: Real> PhysicsSide<T> {
         self.tilt_n_per_m = [[0.0; 3]; 3];
     }
 
-    /// The held cells whose normal reactions, extrapolated along the
-    /// tool's last motion from this step's and the last's, reach zero
-    /// within [`RELEASE_HORIZON_STEPS`] such motions, soonest first, into
-    /// `m.releases`, and the tilt learned from the cells held in both
-    /// steps into `m.tilt_n_per_m` (module docs, "Release between steps"
-    /// and "Tilt"); neither where the period is not `short`, where the
-    /// tilt starts afresh. The held cells' reactions are kept for the next
-    /// step. `c` is the step's tool centre, `g` its coordinate `c + tau w`
-    /// (m).
-    fn fill_releases(
+    /// The per-cell extrapolations of a step (module docs, "Release
+    /// between steps" and "Tilt"): the held cells whose normal reactions,
+    /// extrapolated along the tool's last motion from this step's and the
+    /// last's, reach zero within [`RELEASE_HORIZON_STEPS`] such motions,
+    /// soonest first, into `m.releases`, and the tilt learned from the
+    /// cells held in both steps into `m.tilt_n_per_m`; neither where the
+    /// period is not `short`, where the tilt starts afresh. The held
+    /// cells' reactions are kept for the next step. `c` is the step's tool
+    /// centre, `g` its coordinate `c + tau w` (m).
+    fn extrapolate_cells(
         &mut self,
         c: [f64; 3],
         g: [f64; 3],
@@ -776,42 +786,52 @@ impl<T: Real> PhysicsSide<T> {
         short: bool,
         m: &mut ContactModel,
     ) {
-        let motion = self.last.map(|(g0, _)| sub(g, g0)).filter(|_| short);
-        let hold = self.scene.min_hold_steps();
+        // The tool's last motion, where it moved enough to teach anything.
         let s0 = self.secant_scale_m * self.secant_scale_m;
+        let motion = self
+            .last
+            .map(|(g0, _)| sub(g, g0))
+            .map(|s| (s, dot(s, s)))
+            .filter(|&(_, ss)| short && ss > s0);
+        let hold = self.scene.min_hold_steps();
         let cnn = self.scene.cnn();
         let mut soonest = [f64::INFINITY; RELEASE_CELLS];
+        let mut len = 0usize;
+        // The change of the reactions of the cells held in both steps
+        // (N), and how many such cells there are.
         let mut continuing = [0.0; 3];
         let mut both = 0usize;
         let prev_len = self.reactions.len();
-        let mut len = 0usize;
         self.next_reactions.clear();
         for h in self.scene.held_cells() {
             let r = h.reaction(cnn, c);
             let key = h.node.index() as u32;
             if self.next_reactions.len() < self.next_reactions.capacity() {
-                self.next_reactions.push((key, r.normal_n, r.reaction_n));
+                self.next_reactions.push(CellReaction {
+                    node: key,
+                    normal_n: r.normal_n,
+                    reaction_n: r.reaction_n,
+                });
             }
-            let Some(s) = motion else { continue };
-            let ss = dot(s, s);
+            let Some((s, ss)) = motion else { continue };
             // A cell in its minimum hold is still being weighed in; one
             // that does not push is in it (else the step let it go).
-            if h.age_ticks < hold || ss <= s0 || r.normal_n.is_nan() || r.normal_n <= 0.0 {
+            if h.age_ticks < hold || r.normal_n.is_nan() || r.normal_n <= 0.0 {
                 continue;
             }
-            let Ok(j) = self.reactions.binary_search_by_key(&key, |e| e.0) else {
+            let Ok(j) = self.reactions.binary_search_by_key(&key, |e| e.node) else {
                 continue;
             };
             // Held in both steps: fewer such cells than either step held
             // means the step engaged or let go of cells.
             both += 1;
-            let (_, rn0, r0) = self.reactions[j];
+            let last = self.reactions[j];
             if h.age_ticks > hold {
                 for a in 0..3 {
-                    continuing[a] += r0[a] - r.reaction_n[a];
+                    continuing[a] += last.reaction_n[a] - r.reaction_n[a];
                 }
             }
-            let fall = rn0 - r.normal_n;
+            let fall = last.normal_n - r.normal_n;
             if fall.is_nan() || fall <= 0.0 {
                 continue;
             }
@@ -830,38 +850,40 @@ impl<T: Real> PhysicsSide<T> {
             insert_least(&mut soonest, &mut m.releases, &mut len, steps, release);
         }
         m.release_len = len as u32;
-        self.next_reactions.sort_unstable_by_key(|e| e.0);
+        self.next_reactions.sort_unstable_by_key(|e| e.node);
         std::mem::swap(&mut self.reactions, &mut self.next_reactions);
-        // Tilt: the part across the force of the change of the cells held
-        // in both steps, per motion along the last one.
         if !short {
             self.tilt_n_per_m = [[0.0; 3]; 3];
         }
-        if let Some(s) = motion {
-            let ss = dot(s, s);
-            // A step that engaged or let go of cells moved its neighbours'
-            // reactions by more than the motion: it teaches no tilt.
-            let changed = both != prev_len || both != self.reactions.len();
-            if ss > s0 && !changed {
-                let n = self.normal;
-                let along = dot(continuing, n);
-                let cap = self.normal_n_per_m;
-                let mut t: [f64; 3] =
-                    std::array::from_fn(|a| (continuing[a] - along * n[a]) / ss.sqrt());
-                let len = norm(t);
-                if len > cap {
-                    t = t.map(|x| x * cap / len);
-                }
-                let u = s.map(|x| x / ss.sqrt());
-                let w = ss / (ss + s0);
-                for i in 0..3 {
-                    for j in 0..3 {
-                        self.tilt_n_per_m[i][j] += w * (t[i] * u[j] - self.tilt_n_per_m[i][j]);
-                    }
-                }
-            }
+        // A step that engaged or let go of cells moved its neighbours'
+        // reactions by more than the motion: it teaches no tilt.
+        let changed = both != prev_len || both != self.reactions.len();
+        if let Some((s, ss)) = motion.filter(|_| !changed) {
+            self.update_tilt(s, ss, continuing, s0);
         }
         m.tilt_n_per_m = self.tilt_n_per_m;
+    }
+
+    /// The tilt towards `t u^T` (module docs, "Tilt"): `t` the part across
+    /// the force of `continuing` (N), the change of the cells held in both
+    /// steps, per metre of the motion `s` (m, `ss = |s|^2`), at most
+    /// `k_n`, weighted as the secant by `ss / (ss + s0)`.
+    fn update_tilt(&mut self, s: [f64; 3], ss: f64, continuing: [f64; 3], s0: f64) {
+        let n = self.normal;
+        let along = dot(continuing, n);
+        let cap = self.normal_n_per_m;
+        let mut t: [f64; 3] = std::array::from_fn(|a| (continuing[a] - along * n[a]) / ss.sqrt());
+        let len = norm(t);
+        if len > cap {
+            t = t.map(|x| x * cap / len);
+        }
+        let u = s.map(|x| x / ss.sqrt());
+        let w = ss / (ss + s0);
+        for i in 0..3 {
+            for j in 0..3 {
+                self.tilt_n_per_m[i][j] += w * (t[i] * u[j] - self.tilt_n_per_m[i][j]);
+            }
+        }
     }
 
     /// `S = k_n n n^T + k_t (I - n n^T)` (module docs).
